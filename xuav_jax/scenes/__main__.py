@@ -1,0 +1,48 @@
+"""``python -m xuav_jax.scenes --kind suburban|urban --seed N --out PATH``: write a scene's MJCF."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from xuav_jax.scenes import SCENE_KINDS, generate, scene_xml
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {text!r}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m xuav_jax.scenes",
+        description="Generate a procedural scene as MJCF. The same kind and seed always give the same file.",
+    )
+    parser.add_argument("--kind", required=True, choices=SCENE_KINDS, help="scene kind")
+    parser.add_argument("--seed", type=_seed, default=0, help="layout seed (non-negative integer, default 0)")
+    parser.add_argument("--out", required=True, help="output MJCF path")
+    args = parser.parse_args(argv)
+    xml = scene_xml(args.kind, args.seed)
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+        tmp = args.out + ".tmp"
+        with open(tmp, "w") as f:
+            f.write(xml)
+        os.replace(tmp, args.out)
+    except OSError as e:
+        print(f"error: cannot write {args.out}: {e.strerror}", file=sys.stderr)
+        return 2
+    n = len(generate(args.kind, args.seed).primitives)
+    print(f"wrote {args.out} ({args.kind}, seed {args.seed}, {n} obstacle geoms)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
