@@ -4,4 +4,6 @@ Data flow: scenes -> MJCF -> MJX model -> env (depth grid, reward) -> SAC -> pol
 -> evaluation rollouts -> explanations.
 """
 
+from xuav_jax import _quiet  # noqa: F401  (silence MJX's warp import prints first)
+
 __version__ = "0.1.0"

@@ -1,0 +1,26 @@
+"""Shared fixtures: one env per scene for the whole session (construction and compilation are the slow part)."""
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+from xuav_jax.env import make_env  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def suburban_env():
+    return make_env("suburban")
+
+
+@pytest.fixture(scope="session")
+def urban_env():
+    return make_env("urban")
+
+
+@pytest.fixture(scope="session")
+def vmapped(suburban_env):
+    """jit(vmap(reset)), jit(vmap(step)) of the suburban env, shared so they compile once."""
+    return jax.jit(jax.vmap(suburban_env.reset)), jax.jit(jax.vmap(suburban_env.step))

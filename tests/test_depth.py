@@ -1,0 +1,132 @@
+"""The depth camera: MJX ray primitives, culled casting vs mujoco.mj_ray, the thin pole, the grid."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from xuav_jax import depth, features
+from xuav_jax._quiet import mujoco, ray_geom
+from xuav_jax.scenes.layout import Layout, Primitive
+from xuav_jax.scenes.mjcf import layout_to_xml
+
+CAM = depth.CameraConfig()
+
+
+@pytest.mark.parametrize("kind", depth.PRIMITIVE_TYPES)
+def test_component_primitives_match_mjx_ray_geom(kind):
+    rng = np.random.default_rng(0)
+    n = 2000
+    size = np.abs(rng.normal(2.0, 1.0, (n, 3))) + 0.1
+    pnt = rng.normal(0, 6.0, (n, 3))
+    # Aim roughly at the geom so that about half the rays hit it.
+    vec = -pnt / np.linalg.norm(pnt, axis=1, keepdims=True) + rng.normal(0, 0.4, (n, 3))
+    vec /= np.linalg.norm(vec, axis=1, keepdims=True)
+    gtype = depth._MJ_TYPE[kind]
+    ref = jax.vmap(lambda s, p, v: ray_geom(s, p, v, gtype))(size, pnt, vec)
+    ours = depth.RAY_FUNCS[kind]([size[:, i] for i in range(3)], [pnt[:, i] for i in range(3)], [vec[:, i] for i in range(3)])
+    ref, ours = np.asarray(ref), np.asarray(ours)
+    inside = np.isfinite(ref) & (ref > 0)
+    assert np.array_equal(np.isfinite(ref), np.isfinite(ours)), "same hits and misses"
+    assert np.abs(ref[inside] - ours[inside]).max() < 1e-3  # both float32; grazing rays differ most
+    assert inside.sum() > 100
+
+
+def _mj_ray_distances(model, xy, yaw, dirs):
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    c, s = math.cos(yaw), math.sin(yaw)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    cam = np.array([xy[0] + CAM.forward_offset * c, xy[1] + CAM.forward_offset * s, 20.0])
+    gid = np.zeros(1, np.int32)
+    uav = model.body("uav").id
+    out = np.full(len(dirs), np.inf)
+    for i, d in enumerate(dirs):
+        x = mujoco.mj_ray(model, data, cam, rot @ d, None, 1, uav, gid)
+        if x >= 0:
+            out[i] = x
+    return out
+
+
+@pytest.mark.parametrize("scene", ["suburban", "urban"])
+def test_culled_cast_matches_mj_ray(scene, suburban_env, urban_env):
+    env = suburban_env if scene == "suburban" else urban_env
+    dirs = np.asarray(env.tables.dirs)
+    cast = jax.jit(lambda xy, yaw: depth.cast(env.tables, xy, yaw, CAM))
+    rng = np.random.default_rng(42)
+    hits, worst = 0, 0.0
+    for _ in range(6):
+        xy, yaw = rng.uniform(-140, 140, 2), rng.uniform(-math.pi, math.pi)
+        ours, overflow = cast(jnp.asarray(xy, jnp.float32), jnp.float32(yaw))
+        assert not bool(overflow)
+        ours = np.asarray(ours, np.float64)
+        ref = _mj_ray_distances(env.scene_model, xy, yaw, dirs)
+        in_range = ref * dirs[:, 0] <= CAM.depth_range
+        assert np.all(np.isfinite(ours[in_range])), "missed obstacle"
+        assert not np.any((ours * dirs[:, 0] <= CAM.depth_range) & ~in_range), "phantom obstacle"
+        if in_range.any():
+            worst = max(worst, float(np.abs(ours[in_range] - ref[in_range]).max()))
+        hits += int(in_range.sum())
+    assert hits > 200
+    assert worst <= 1e-3
+
+
+def test_ground_is_never_within_range():
+    d = depth.ray_directions(CAM)
+    down = d[:, 2] < 0
+    planar_at_ground = 20.0 / -d[down, 2] * d[down, 0]
+    assert planar_at_ground.min() > CAM.depth_range
+
+
+def _single_pole_tables(distance, azimuth_deg, radius=0.2):
+    a = math.radians(azimuth_deg)
+    x, y = CAM.forward_offset + distance * math.cos(a), distance * math.sin(a)
+    pole = Primitive("capsule", (x, y, 10.0), (radius, 10.0 - radius), label="pole", material="wood")
+    model = mujoco.MjModel.from_xml_string(layout_to_xml(Layout("test", 0, (pole,))))
+    return depth.build_tables(model, CAM, sample_poses=64)
+
+
+def test_thin_pole_seen_at_10m_across_the_view():
+    # A 0.2 m-radius pole whose surface is 10 m from the camera, at azimuths across the image,
+    # including ones that fall between two ray columns at the centre of the view.
+    az, _ = depth.ray_angles(CAM)
+    half_step = math.degrees(az[0] - az[1]) / 2
+    for azimuth in (0.0, half_step, 13.7, -27.3 + half_step, 41.0, -52.0):
+        tables = _single_pole_tables(10.0 + 0.2, azimuth)
+        dist, _ = depth.cast(tables, jnp.zeros(2), jnp.float32(0.0), CAM)
+        grid = np.asarray(depth.depth_grid(depth.planar_depth(tables, dist, CAM), CAM))
+        assert grid.max() > 0, f"pole at {azimuth} deg missed"
+        col = int((CAM.fov_h_deg / 2 - azimuth) // (CAM.fov_h_deg / 5))
+        nearest = features.feature_to_depth(grid.reshape(5, 5)[:, col].max())
+        # The pole's nearest surface point is 10 m away; a ray beside it meets the curved
+        # surface at most one radius deeper.
+        assert 10.0 * math.cos(math.radians(abs(azimuth))) - 0.3 <= nearest <= 10.0 + 0.2
+
+
+def test_depth_grid_is_cell_minimum_and_round_trips():
+    rng = np.random.default_rng(3)
+    img = rng.uniform(1.0, 30.0, (CAM.rows, CAM.cols))
+    img[img > 20.0] = np.inf
+    img[: CAM.rows_per_cell, : CAM.cols_per_cell] = np.inf  # a vacant cell (1,1)
+    grid = np.asarray(depth.depth_grid(jnp.asarray(img, jnp.float32), CAM))
+    assert grid.shape == (25,) and grid[0] == 0.0
+    for i in range(1, 25):
+        r, c = divmod(i, 5)
+        cell = img[r * CAM.rows_per_cell:(r + 1) * CAM.rows_per_cell, c * CAM.cols_per_cell:(c + 1) * CAM.cols_per_cell]
+        assert features.feature_to_depth(grid[i]) == pytest.approx(cell.min(), abs=1e-4)
+        assert features.depth_to_feature(cell.min()) == pytest.approx(grid[i], abs=1e-6)
+
+
+def test_nearest_obstacle_is_exact(suburban_env):
+    rng = np.random.default_rng(5)
+    f = jax.jit(lambda p: depth.nearest_obstacle(suburban_env.tables, p))
+    for _ in range(20):
+        p = np.array([*rng.uniform(-140, 140, 2), 20.0])
+        ref = depth.surface_distance_np(suburban_env._arrays, p)
+        got = float(f(jnp.asarray(p, jnp.float32)))
+        if ref < 30.0:  # candidates cover every geom within the camera's reach
+            assert got == pytest.approx(ref, abs=1e-3)
+        else:
+            assert got >= 30.0 - 1e-3 or got == pytest.approx(ref, abs=1e-3)

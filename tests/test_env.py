@@ -1,0 +1,105 @@
+"""The navigation environment: observation layout, dynamics and signs, termination, jit/vmap."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from xuav_jax import depth, features
+from xuav_jax.baselines import straight_policy
+from xuav_jax.env import CRASH, OUTCOMES, SceneError, make_env
+
+
+def test_feature_names_and_order():
+    names = features.FEATURE_NAMES
+    assert len(names) == 29
+    assert names[:5] == ("Depth_11", "Depth_12", "Depth_13", "Depth_14", "Depth_15")
+    assert names[5] == "Depth_21" and names[24] == "Depth_55"
+    assert names[25:] == ("2D Distance", "Relative Yaw", "Velocity", "Yaw Rate")
+    assert features.depth_cell(7) == (2, 3)
+
+
+def test_reset_observation(suburban_env):
+    s = suburban_env.reset(jax.random.PRNGKey(0))
+    assert s.obs.shape == (29,) and s.obs.dtype == jnp.float32
+    obs = np.asarray(s.obs)
+    assert obs[features.IDX_DISTANCE] == pytest.approx(1.0)
+    assert obs[features.IDX_VELOCITY] == 0.0 and obs[features.IDX_YAW_RATE] == 0.0
+    # Relative yaw: positive when the goal is to the right (clockwise) of the heading.
+    goal = np.asarray(s.info["goal"])
+    yaw = float(s.pipeline_state.qpos[2])
+    ccw = (math.atan2(goal[1], goal[0]) - yaw + math.pi) % (2 * math.pi) - math.pi
+    assert obs[features.IDX_RELATIVE_YAW] == pytest.approx(-ccw / math.pi, abs=1e-5)
+    assert np.all((obs[:25] >= 0) & (obs[:25] <= 1))
+    # The start depth grid from the heading table equals a fresh cast at the origin.
+    fresh, _ = suburban_env.depth_features(jnp.zeros(2), s.pipeline_state.qpos[2])
+    np.testing.assert_allclose(obs[:25], np.asarray(fresh), atol=1e-6)
+
+
+def test_jit_vmap_compiles_once_and_signs(vmapped, suburban_env):
+    reset, step = vmapped
+    n = 8
+    s = reset(jax.random.split(jax.random.PRNGKey(1), n))
+    yaw0 = np.asarray(s.pipeline_state.qpos[:, 2])
+    # Hover (v = 0) and turn right at the full rate for 1 s.
+    act = jnp.tile(jnp.array([[-1.0, 1.0]], jnp.float32), (n, 1))
+    for _ in range(10):
+        s = step(s, act)
+    assert step._cache_size() == 1, "step must not recompile between calls"
+    yaw1 = np.asarray(s.pipeline_state.qpos[:, 2])
+    assert np.all(yaw1 < yaw0), "positive yaw-rate action turns clockwise (MuJoCo yaw decreases)"
+    yaw_rate = np.asarray(s.obs[:, features.IDX_YAW_RATE]) * features.OMEGA_MAX
+    np.testing.assert_allclose(yaw_rate, math.radians(80.0), rtol=0.05)
+    assert np.all(np.asarray(s.obs[:, features.IDX_VELOCITY]) < 1e-3)
+
+
+def test_velocity_response_is_realistic(vmapped):
+    reset, step = vmapped
+    s = reset(jax.random.split(jax.random.PRNGKey(2), 4))
+    act = jnp.tile(jnp.array([[1.0, 0.0]], jnp.float32), (4, 1))
+    speeds = []
+    for _ in range(40):  # 4 s at full command
+        s = step(s, act)
+        speeds.append(np.asarray(s.obs[:, features.IDX_VELOCITY]) * features.V_MAX)
+    speeds = np.array(speeds)
+    alive = np.asarray(s.info["steps"]) == 40
+    assert alive.any()
+    assert speeds[4, alive].max() < 3.0, "acceleration is force-limited (4 m/s^2)"
+    assert speeds[-1, alive].min() > 7.5 and speeds.max() <= 8.0 + 1e-3
+
+
+def test_crash_ends_episode_and_auto_resets(urban_env):
+    env = urban_env
+    n = 16
+    reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    s = reset(jax.random.split(jax.random.PRNGKey(0), n))
+    seen = False
+    for _ in range(300):
+        nxt = step(s, straight_policy(s.obs))
+        done = np.asarray(nxt.done) > 0
+        crashed = done & (np.asarray(nxt.info["outcome"]) == CRASH)
+        if crashed.any():
+            i = int(np.nonzero(crashed)[0][0])
+            assert float(nxt.reward[i]) == env.config.reward.crash_penalty
+            assert float(nxt.metrics["crash"][i]) == 1.0
+            assert float(nxt.metrics["d_obs"][i]) < 1.0
+            assert int(nxt.info["steps"][i]) == 0, "the next episode has started"
+            assert float(nxt.obs[i, features.IDX_DISTANCE]) == pytest.approx(1.0)
+            assert float(nxt.info["terminal_obs"][i, features.IDX_DISTANCE]) < 1.0
+            assert float(nxt.info["truncation"][i]) == 0.0
+            seen = True
+            break
+        s = nxt
+    assert seen, "flying straight in the urban scene should crash somewhere"
+    assert OUTCOMES[CRASH] == "crash"
+
+
+def test_unknown_scene_is_a_clear_error(tmp_path):
+    with pytest.raises(SceneError, match="valid scenes"):
+        make_env("forest")
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><geom type='box'/></mujoco>")
+    with pytest.raises(SceneError, match="malformed MJCF"):
+        make_env(path=str(bad))

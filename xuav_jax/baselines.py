@@ -1,0 +1,23 @@
+"""Scripted controllers: the fly-straight-at-the-goal baseline that shows how much avoidance
+a learned policy adds."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from xuav_jax import features
+
+ALIGN_TOLERANCE = 0.05  # |relative yaw| / pi below which the baseline flies (9 deg)
+YAW_GAIN = 4.0  # yaw-rate action per unit of normalised relative yaw
+
+
+def straight_policy(obs: jnp.ndarray) -> jnp.ndarray:
+    """Turn in place to face the goal, then fly straight at it at full speed.
+
+    Ignores the depth features entirely.  ``obs`` (..., 29) -> action (..., 2) in [-1, 1].
+    """
+    rel = obs[..., features.IDX_RELATIVE_YAW]  # theta / pi, positive = goal to the right
+    yaw_action = jnp.clip(YAW_GAIN * rel, -1.0, 1.0)
+    aligned = jnp.abs(rel) < ALIGN_TOLERANCE
+    vel_action = jnp.where(aligned, 1.0, -1.0)  # -1 = hover (0 m/s), 1 = 8 m/s
+    return jnp.stack([vel_action, yaw_action], axis=-1)

@@ -1,0 +1,308 @@
+"""The navigation environment (``brax.envs.base.Env``): MJX UAV, depth grid, reward.
+
+A UAV at 20 m altitude starts at the origin with a random heading and must reach a goal
+120 m away at a random bearing (paper V-A).  The MJX model holds the UAV alone (planar
+slide joints ``x``, ``y`` and a yaw hinge, driven by velocity actuators with a first-order
+response and force limits; see :mod:`xuav_jax.scenes.mjcf`); the scene's obstacles are static
+and live in :class:`xuav_jax.depth.SceneTables`, which the depth camera and the obstacle
+distance read.
+
+Actions, both in [-1, 1] (paper III-A):
+  * ``a[0]`` planar velocity command: ``v_cmd = (a[0] + 1) / 2 * V_MAX`` in [0, 8] m/s
+    along the heading (the UAV flies forward, where its camera looks);
+  * ``a[1]`` yaw-rate command: ``omega_cmd = a[1] * OMEGA_MAX`` in [-80, 80] deg/s,
+    positive = turn right (clockwise seen from above), as in the paper.  MuJoCo's yaw hinge
+    is about +z, positive counter-clockwise, so the hinge is driven with ``-omega_cmd``
+    and the observed yaw rate is ``-qvel[yaw]``.
+
+Control runs at 10 Hz (the paper's camera rate) with ``substeps`` MJX physics steps inside.
+Episodes end on goal reached (within ``goal_radius``), crash (closer than ``d_crash`` to any
+obstacle surface), leaving the workspace (``|x|`` or ``|y|`` > 150 m) or the time limit;
+``info['outcome']`` records which (see :data:`OUTCOMES`).  ``step`` auto-resets: the state
+it returns after a terminal step already holds the next episode (a fresh goal and heading),
+``info['terminal_obs']`` keeps the true final observation.  Resetting is cheap (the start
+is always the origin, so the start depth grid comes from a per-heading table computed
+with the same caster at construction).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+
+from xuav_jax import depth, features, reward
+from xuav_jax._quiet import mjx, mujoco
+from xuav_jax.scenes import SCENE_KINDS, scene_xml
+from xuav_jax.scenes.layout import FLIGHT_ALTITUDE, GOAL_CLEARANCE, WORKSPACE_HALF
+from xuav_jax.scenes.mjcf import TIMESTEP, uav_only_xml
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+OUTCOMES = ("running", "success", "crash", "out_of_bounds", "time_limit")
+RUNNING, SUCCESS, CRASH, OUT_OF_BOUNDS, TIME_LIMIT = range(5)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Environment settings."""
+
+    max_steps: int = 500
+    """time limit in control steps (10 Hz: 50 s; a straight flight takes 15 s)"""
+    goal_radius: float = 3.0
+    """metres: the goal is reached within this distance"""
+    goal_distance: float = features.GOAL_DISTANCE
+    """metres from the start to every goal (paper: 120 m)"""
+    substeps: int = 4
+    """MJX physics steps per 10 Hz control step"""
+    depth_mode: str = "culled"
+    """'culled' (grid + view-volume culling) or 'bruteforce' (mjx.ray over every geom)"""
+    heading_table: int = 1440
+    """start headings tabulated for cheap resets (0.25 deg apart)"""
+    goal_table: int = 3600
+    """goal bearings tested for clearance (0.1 deg apart)"""
+    camera: depth.CameraConfig = depth.CameraConfig()
+    """depth camera settings"""
+    reward: reward.RewardConfig = reward.RewardConfig()
+    """eqs. (1)-(5) constants"""
+
+
+class SceneError(ValueError):
+    """A scene that cannot be loaded (unknown kind, missing or malformed MJCF)."""
+
+
+def scene_path(kind: str) -> Path:
+    """The committed MJCF of scene ``kind``."""
+    return ASSETS / "mjcf" / f"{kind}.xml"
+
+
+def load_scene_model(scene: str = "suburban", scene_seed: int | None = None, path: str | None = None):
+    """MuJoCo model of a scene: the committed one, a generated seed, or an MJCF file."""
+    if path is None and scene not in SCENE_KINDS:
+        raise SceneError(f"unknown scene {scene!r}; valid scenes: {', '.join(SCENE_KINDS)}")
+    try:
+        if path is not None:
+            if not os.path.exists(path):
+                raise SceneError(f"no such MJCF file: {path}")
+            return mujoco.MjModel.from_xml_path(str(path))
+        if scene_seed is not None:
+            return mujoco.MjModel.from_xml_string(scene_xml(scene, scene_seed))
+        return mujoco.MjModel.from_xml_path(str(scene_path(scene)))
+    except SceneError:
+        raise
+    except ValueError as e:  # mujoco's parse errors
+        first = str(e).strip().splitlines()[0] if str(e).strip() else "parse error"
+        raise SceneError(f"malformed MJCF ({path or scene}): {first}") from None
+
+
+def wrap_angle(a):
+    """Angle wrapped to [-pi, pi)."""
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+class NavEnv(Env):
+    """UAV point-to-goal navigation with a 29-feature observation (see :mod:`xuav_jax.features`)."""
+
+    def __init__(self, model, config: EnvConfig = EnvConfig(), scene_name: str = "scene"):
+        self.config = config
+        self.scene_name = scene_name
+        self.scene_model = model
+        cam = config.camera
+        self.tables = depth.build_tables(model, cam, WORKSPACE_HALF)
+        self._arrays = depth.obstacle_arrays(model)
+        # Physics: the UAV alone.
+        phys = mujoco.MjModel.from_xml_string(uav_only_xml())
+        phys.opt.timestep = TIMESTEP
+        self._mjx_model = mjx.put_model(phys)
+        self._data0 = mjx.make_data(self._mjx_model)
+        # Brute force: the whole scene for mjx.ray.
+        if config.depth_mode == "bruteforce":
+            d = mujoco.MjData(model)
+            mujoco.mj_forward(model, d)
+            self._scene_mjx = mjx.put_model(model)
+            self._scene_data = mjx.put_data(model, d)
+            self._uav_body = int(model.body("uav").id)
+        elif config.depth_mode != "culled":
+            raise ValueError(f"depth_mode must be 'culled' or 'bruteforce', got {config.depth_mode!r}")
+        # Goal bearings whose goal point clears every obstacle by GOAL_CLEARANCE.
+        bearings = np.arange(config.goal_table) * 2 * np.pi / config.goal_table
+        ok = [
+            depth.surface_distance_np(self._arrays, (config.goal_distance * math.cos(b), config.goal_distance * math.sin(b), FLIGHT_ALTITUDE)) >= GOAL_CLEARANCE
+            for b in bearings
+        ]
+        if not any(ok):
+            raise SceneError("no goal bearing clears the obstacles; the scene is unusable")
+        self.goal_bearings = jnp.asarray(bearings[np.asarray(ok)], jnp.float32)
+        # Start depth grids, one per tabulated heading (the start is always the origin).
+        self.start_headings = jnp.asarray(
+            np.arange(config.heading_table) * 2 * np.pi / config.heading_table - np.pi, jnp.float32)
+        # Always from the culled caster (it matches mjx.ray to 1e-3 m), in chunks of 64.
+        zero = jnp.zeros((2,), jnp.float32)
+        grid_at = lambda y: depth.depth_grid(  # noqa: E731
+            depth.planar_depth(self.tables, depth.cast(self.tables, zero, y, cam)[0], cam), cam)
+        self.start_depth = jax.jit(lambda ys: jax.lax.map(grid_at, ys, batch_size=64))(self.start_headings)
+
+    # ------------------------------------------------------------------ Env interface
+    @property
+    def observation_size(self) -> int:
+        return features.NUM_FEATURES
+
+    @property
+    def action_size(self) -> int:
+        return features.NUM_ACTIONS
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    @property
+    def dt(self) -> float:
+        return self.config.substeps * TIMESTEP
+
+    # ------------------------------------------------------------------ pieces
+    def depth_features(self, xy: jax.Array, yaw: jax.Array):
+        """(25,) depth features at a pose, and the culling overflow flag."""
+        cam_cfg = self.config.camera
+        if self.config.depth_mode == "bruteforce":
+            dist = self.bruteforce_distances(xy, yaw)
+            overflow = jnp.zeros((), jnp.bool_)
+        else:
+            dist, overflow = depth.cast(self.tables, xy, yaw, cam_cfg)
+        img = depth.planar_depth(self.tables, dist, cam_cfg)
+        return depth.depth_grid(img, cam_cfg), overflow
+
+    def depth_image(self, xy: jax.Array, yaw: jax.Array) -> jax.Array:
+        """Planar depth image (rows, cols), metres, inf where nothing is within range."""
+        dist, _ = depth.cast(self.tables, xy, yaw, self.config.camera)
+        return depth.planar_depth(self.tables, dist, self.config.camera)
+
+    def bruteforce_distances(self, xy, yaw) -> jax.Array:
+        """Ray distances (R,) with ``mjx.ray`` over every geom of the scene (the baseline)."""
+        cam, rot = depth.camera_pose(xy, yaw, self.config.camera)
+        dirs = self.tables.dirs @ rot.T
+        hit, _ = jax.vmap(lambda v: mjx.ray(self._scene_mjx, self._scene_data, cam, v, bodyexclude=self._uav_body))(dirs)
+        return jnp.where(hit < 0, jnp.inf, hit)
+
+    def observation(self, depth_feats, xy, yaw, qvel, goal) -> jax.Array:
+        """The 29 features in :data:`xuav_jax.features.FEATURE_NAMES` order."""
+        to_goal = goal - xy
+        dist = jnp.linalg.norm(to_goal)
+        rel_yaw = self.relative_yaw(xy, yaw, goal)
+        speed = jnp.linalg.norm(qvel[:2])
+        yaw_rate = -qvel[2]  # paper sign: positive = right
+        state = jnp.stack([
+            dist / self.config.goal_distance,
+            rel_yaw / jnp.pi,
+            speed / features.V_MAX,
+            yaw_rate / features.OMEGA_MAX,
+        ])
+        return jnp.concatenate([depth_feats, state]).astype(jnp.float32)
+
+    @staticmethod
+    def relative_yaw(xy, yaw, goal):
+        """theta_t: angle to turn right (clockwise) to face the goal, radians in [-pi, pi)."""
+        bearing = jnp.arctan2(goal[1] - xy[1], goal[0] - xy[0])
+        return -wrap_angle(bearing - yaw)
+
+    # ------------------------------------------------------------------ reset / step
+    def reset(self, rng: jax.Array) -> State:
+        """A new episode: start at the origin, random heading, random goal 120 m away."""
+        rng, k_goal, k_head = jax.random.split(rng, 3)
+        b = self.goal_bearings[jax.random.randint(k_goal, (), 0, self.goal_bearings.shape[0])]
+        goal = self.config.goal_distance * jnp.stack([jnp.cos(b), jnp.sin(b)])
+        h = jax.random.randint(k_head, (), 0, self.start_headings.shape[0])
+        yaw = self.start_headings[h]
+        data = self._data0.replace(
+            qpos=jnp.stack([0.0, 0.0, yaw]).astype(jnp.float32),
+            qvel=jnp.zeros(3, jnp.float32),
+            ctrl=jnp.zeros(3, jnp.float32),
+        )
+        xy = jnp.zeros(2, jnp.float32)
+        obs = self.observation(self.start_depth[h], xy, yaw, data.qvel, goal)
+        zero = jnp.zeros((), jnp.float32)
+        info = {
+            "rng": rng,
+            "goal": goal.astype(jnp.float32),
+            "d_prev": jnp.asarray(self.config.goal_distance, jnp.float32),
+            "steps": jnp.zeros((), jnp.int32),
+            "episode_return": zero,
+            "truncation": zero,
+            "outcome": jnp.zeros((), jnp.int32),
+            "terminal_obs": obs,
+        }
+        metrics = {k: zero for k in ("success", "crash", "out_of_bounds", "time_limit",
+                                      "episode_return", "episode_length", "overflow", "d_obs")}
+        return State(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One 10 Hz control step; auto-resets when the episode ends."""
+        cfg, rcfg = self.config, self.config.reward
+        a = jnp.clip(action, -1.0, 1.0)
+        v_cmd = (a[0] + 1.0) * 0.5 * features.V_MAX
+        w_cmd = a[1] * features.OMEGA_MAX  # paper sign: positive = right
+        data = state.pipeline_state
+        yaw0 = data.qpos[2]
+        ctrl = jnp.stack([v_cmd * jnp.cos(yaw0), v_cmd * jnp.sin(yaw0), -w_cmd])
+        data = data.replace(ctrl=ctrl)
+        data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self._mjx_model, d), data)
+        xy, yaw = data.qpos[:2], data.qpos[2]
+        goal = state.info["goal"]
+
+        d_obs = depth.nearest_obstacle(self.tables, jnp.concatenate([xy, jnp.asarray([FLIGHT_ALTITUDE], jnp.float32)]))
+        depth_feats, overflow = self.depth_features(xy, yaw)
+        obs = self.observation(depth_feats, xy, yaw, data.qvel, goal)
+
+        d_now = jnp.linalg.norm(goal - xy)
+        steps = state.info["steps"] + 1
+        crash = d_obs < rcfg.d_crash
+        out = jnp.any(jnp.abs(xy) > WORKSPACE_HALF)
+        goal_reached = d_now < cfg.goal_radius
+        terminal = crash | out | goal_reached
+        timeout = (steps >= cfg.max_steps) & ~terminal
+        r_c = reward.continuous_reward(state.info["d_prev"], d_now, cfg.goal_distance, d_obs, w_cmd,
+                                       self.relative_yaw(xy, yaw, goal), rcfg)
+        r = reward.reward(goal_reached, crash, out, r_c, rcfg).astype(jnp.float32)
+        done = terminal | timeout
+        outcome = jnp.select([crash, out, goal_reached, timeout],
+                             [CRASH, OUT_OF_BOUNDS, SUCCESS, TIME_LIMIT], RUNNING).astype(jnp.int32)
+        ep_return = state.info["episode_return"] + r
+        f32 = lambda x: x.astype(jnp.float32)  # noqa: E731
+        metrics = {
+            "success": f32(outcome == SUCCESS),
+            "crash": f32(outcome == CRASH),
+            "out_of_bounds": f32(outcome == OUT_OF_BOUNDS),
+            "time_limit": f32(outcome == TIME_LIMIT),
+            "episode_return": f32(jnp.where(done, ep_return, 0.0)),
+            "episode_length": f32(jnp.where(done, steps, 0)),
+            "overflow": f32(overflow),
+            "d_obs": f32(d_obs),
+        }
+        info = dict(state.info)
+        info.update(d_prev=d_now.astype(jnp.float32), steps=steps, episode_return=ep_return.astype(jnp.float32),
+                    truncation=f32(timeout), outcome=outcome, terminal_obs=obs)
+        stepped = State(pipeline_state=data, obs=obs, reward=r, done=f32(done), metrics=metrics, info=info)
+
+        # Auto-reset (cheap: table look-ups), keeping this transition's reward/done/metrics.
+        fresh = self.reset(state.info["rng"])
+        keep_rng = jax.random.split(state.info["rng"])[0]
+        new_info = dict(fresh.info)
+        new_info.update(truncation=info["truncation"], outcome=outcome, terminal_obs=obs)
+        nxt = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b),
+                                     (fresh.pipeline_state, fresh.obs, new_info),
+                                     (data, obs, dict(info, rng=keep_rng)))
+        return stepped.replace(pipeline_state=nxt[0], obs=nxt[1], info=nxt[2])
+
+
+def make_env(scene: str = "suburban", scene_seed: int | None = None, path: str | None = None, **overrides) -> NavEnv:
+    """The navigation env on a scene (committed, generated from ``scene_seed``, or an MJCF file).
+
+    ``overrides`` replace :class:`EnvConfig` fields, e.g. ``make_env("urban", max_steps=600)``.
+    """
+    model = load_scene_model(scene, scene_seed, path)
+    name = scene if path is None else Path(path).stem
+    return NavEnv(model, dataclasses.replace(EnvConfig(), **overrides), scene_name=name)
