@@ -98,3 +98,13 @@ def test_cli_bad_input_one_line_exit_2(args):
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     assert len([line for line in r.stderr.strip().splitlines() if "error" in line]) == 1
+
+
+def test_check_reports_a_scene_and_rejects_malformed_mjcf(tmp_path):
+    ok = _cli("--check", str(ROOT / "assets/mjcf/urban.xml"))
+    assert ok.returncode == 0 and "goal bearings" in ok.stdout
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><geom type='box'/></mujoco>")
+    r = _cli("--check", str(bad))
+    assert r.returncode == 2 and "malformed MJCF" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

@@ -96,8 +96,8 @@ def load_scene_model(scene: str = "suburban", scene_seed: int | None = None, pat
     except SceneError:
         raise
     except ValueError as e:  # mujoco's parse errors
-        first = str(e).strip().splitlines()[0] if str(e).strip() else "parse error"
-        raise SceneError(f"malformed MJCF ({path or scene}): {first}") from None
+        detail = " ".join(str(e).split()) or "parse error"
+        raise SceneError(f"malformed MJCF ({path or scene}): {detail}") from None
 
 
 def wrap_angle(a):
