@@ -1,0 +1,217 @@
+"""Checkpoints (full training state) and the exported policy, both flax msgpack, never pickle.
+
+Writes are atomic: the bytes go to a temporary file in the same folder, are fsynced, then
+``os.replace``d over the target, so a kill at any moment leaves the previous good file.
+
+* ``save_checkpoint`` / ``load_checkpoint`` / ``read_checkpoint_meta``: a ``TrainingState``
+  plus JSON metadata (config, obs/action sizes, whatever the caller adds, e.g. wall clock).
+* ``export_policy`` / ``load_policy``: the policy alone (actor params + normaliser) as
+  ``<path>.msgpack`` and a JSON card ``<path>.json`` beside it.
+
+Every failure a user can cause raises ``CheckpointError`` with a one-line message.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import jax
+import numpy as np
+from flax import serialization
+
+from xuav_jax.sac.config import TrainConfig, to_dict
+from xuav_jax.sac.networks import policy_apply
+
+CHECKPOINT_FORMAT = "xuav_jax.sac.checkpoint/1"
+POLICY_FORMAT = "xuav_jax.sac.policy/1"
+
+
+class CheckpointError(Exception):
+    """A missing, corrupt or mismatching checkpoint or policy file (one-line message)."""
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a fsynced temp file and ``os.replace``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _read_msgpack(path: Path, what: str) -> dict:
+    if not path.is_file():
+        raise CheckpointError(f"{what} {path} does not exist")
+    try:
+        content = serialization.msgpack_restore(path.read_bytes())
+    except Exception as e:  # msgpack raises many types on truncated or foreign bytes
+        raise CheckpointError(f"{what} {path} is corrupt or not a msgpack file ({type(e).__name__})") from None
+    if not isinstance(content, dict):
+        raise CheckpointError(f"{what} {path} is corrupt (unexpected content)")
+    return content
+
+
+def _check_sizes(source: str, meta: dict, obs_size: int | None, action_size: int | None) -> None:
+    for name, want in (("obs_size", obs_size), ("action_size", action_size)):
+        if want is not None and int(meta.get(name, -1)) != int(want):
+            raise CheckpointError(
+                f"{source} has {name.replace('_', ' ')} {meta.get(name)} but the environment has {want}"
+            )
+
+
+# --- training checkpoints --------------------------------------------------------------------
+
+
+def save_checkpoint(path, ts, config: TrainConfig, obs_size: int, action_size: int, extra: dict | None = None) -> None:
+    """Atomically write ``ts`` (a ``TrainingState``) and its metadata to ``path``."""
+    meta = {
+        "config": to_dict(config),
+        "obs_size": int(obs_size),
+        "action_size": int(action_size),
+        "env_steps": int(ts.env_steps),
+        "iteration": int(ts.iteration),
+        **(extra or {}),
+    }
+    content = {
+        "format": CHECKPOINT_FORMAT,
+        "meta": json.dumps(meta),
+        "state": serialization.to_state_dict(jax.device_get(ts)),
+    }
+    atomic_write_bytes(path, serialization.msgpack_serialize(content))
+
+
+def read_checkpoint_meta(path, obs_size: int | None = None, action_size: int | None = None) -> dict:
+    """The metadata dict of the checkpoint at ``path`` (config, sizes, counters, extras).
+
+    With ``obs_size``/``action_size`` given, raises unless the checkpoint was made for them.
+    """
+    path = Path(path)
+    content = _read_msgpack(path, "checkpoint")
+    if content.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file")
+    try:
+        meta = json.loads(content["meta"])
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError(f"checkpoint {path} is corrupt (unreadable metadata)") from None
+    _check_sizes(f"checkpoint {path}", meta, obs_size, action_size)
+    return meta
+
+
+def load_checkpoint(path, template, obs_size: int | None = None, action_size: int | None = None):
+    """Restore ``(ts, meta)`` from ``path`` into the structure of ``template`` (a fresh ``init``).
+
+    Checks obs/action sizes against the environment's, and every array's shape and dtype
+    against ``template``'s (a checkpoint of a different network raises, not a silent mess).
+    """
+    path = Path(path)
+    meta = read_checkpoint_meta(path, obs_size, action_size)
+    state = _read_msgpack(path, "checkpoint")["state"]
+    try:
+        restored = serialization.from_state_dict(template, state)
+    except (ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"checkpoint {path} does not match this configuration ({e})") from None
+    want = jax.tree_util.tree_flatten_with_path(template)[0]
+    got = jax.tree.leaves(restored)
+    for (key_path, w), g in zip(want, got):
+        if np.shape(w) != np.shape(g) or np.asarray(w).dtype != np.asarray(g).dtype:
+            name = jax.tree_util.keystr(key_path)
+            raise CheckpointError(
+                f"checkpoint {path} does not match this configuration: {name} is "
+                f"{np.asarray(g).dtype}{list(np.shape(g))}, expected {np.asarray(w).dtype}{list(np.shape(w))}"
+            )
+    return jax.device_put(restored), meta
+
+
+# --- the exported policy ---------------------------------------------------------------------
+
+
+def _policy_paths(path) -> tuple[Path, Path]:
+    path = Path(path)
+    stem = path.with_suffix("") if path.suffix in (".msgpack", ".json") else path
+    return stem.with_name(stem.name + ".msgpack"), stem.with_name(stem.name + ".json")
+
+
+def export_policy(path, policy_params: dict, config: TrainConfig, obs_size: int, action_size: int, card: dict | None = None):
+    """Write ``<path>.msgpack`` (params for ``policy_apply``) and the JSON card ``<path>.json``.
+
+    ``policy_params`` is ``Trainer.policy_params(ts)``.  ``card`` adds fields to the card
+    (env name, env steps, success rate, ...).  Returns the two paths.
+    """
+    msgpack_path, card_path = _policy_paths(path)
+    params = jax.device_get(policy_params)
+    content = {
+        "format": POLICY_FORMAT,
+        "obs_size": int(obs_size),
+        "action_size": int(action_size),
+        "params": serialization.to_state_dict(params),
+    }
+    full_card = {
+        "format": POLICY_FORMAT,
+        "obs_size": int(obs_size),
+        "action_size": int(action_size),
+        "actor_hidden": list(config.sac.actor_hidden),
+        "normalize_observations": config.sac.normalize_observations,
+        "action": "tanh(mean) of the actor, in [-1, 1]; apply with xuav_jax.sac.policy_apply",
+        "weights": msgpack_path.name,
+        "config": to_dict(config),
+        **(card or {}),
+    }
+    atomic_write_bytes(msgpack_path, serialization.msgpack_serialize(content))
+    atomic_write_bytes(card_path, (json.dumps(full_card, indent=2) + "\n").encode())
+    return msgpack_path, card_path
+
+
+def load_policy_params(path, obs_size: int | None = None, action_size: int | None = None) -> tuple[dict, dict]:
+    """``(params, card)`` of an exported policy; ``policy_apply(params, obs)`` runs it."""
+    msgpack_path, card_path = _policy_paths(path)
+    if not card_path.is_file():
+        raise CheckpointError(f"policy card {card_path} does not exist (export_policy writes it beside {msgpack_path.name})")
+    try:
+        card = json.loads(card_path.read_text())
+    except (OSError, ValueError):
+        raise CheckpointError(f"policy card {card_path} is not valid JSON") from None
+    content = _read_msgpack(msgpack_path, "policy")
+    if content.get("format") != POLICY_FORMAT or not isinstance(card, dict) or card.get("format") != POLICY_FORMAT:
+        raise CheckpointError(f"policy {msgpack_path} is not a {POLICY_FORMAT} file")
+    for name in ("obs_size", "action_size"):
+        if content.get(name) != card.get(name):
+            raise CheckpointError(f"policy {msgpack_path} and its card disagree on {name}")
+    _check_sizes(f"policy {msgpack_path}", card, obs_size, action_size)
+    params = content.get("params")
+    try:
+        head = params["actor"]["params"]["head"]["kernel"]
+        shapes_ok = (
+            params["obs_mean"].shape == (card["obs_size"],)
+            and params["obs_std"].shape == (card["obs_size"],)
+            and head.shape[-1] == 2 * card["action_size"]
+            and params["actor"]["params"]["hidden_0"]["kernel"].shape[0] == card["obs_size"]
+        )
+    except (KeyError, TypeError, AttributeError):
+        shapes_ok = False
+    if not shapes_ok:
+        raise CheckpointError(f"policy {msgpack_path} is corrupt (its parameters do not match obs/action sizes)")
+    return jax.device_put(params), card
+
+
+def load_policy(path, obs_size: int | None = None, action_size: int | None = None):
+    """``(policy_fn, card)``: ``policy_fn(obs) -> action`` with the params bound.
+
+    ``policy_fn`` is pure, jittable and differentiable w.r.t. ``obs`` ``(..., obs_size)``.
+    Pass ``obs_size``/``action_size`` to have them validated against the file.
+    """
+    params, card = load_policy_params(path, obs_size, action_size)
+
+    def policy_fn(obs):
+        return policy_apply(params, obs)
+
+    return policy_fn, card
