@@ -48,7 +48,12 @@ def time_step(env, num_envs: int, scan: int, min_seconds: float, seed: int = 0, 
     def body(s, k):
         a = jax.random.uniform(k, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
         if chunk and chunk < num_envs:
-            s = jax.lax.map(lambda sa: env.step(*sa), (s, a), batch_size=chunk)
+            if num_envs % chunk:
+                raise ValueError(f"--bruteforce-chunk {chunk} must divide the env count {num_envs}")
+            n = num_envs // chunk
+            split = jax.tree_util.tree_map(lambda x: x.reshape((n, chunk) + x.shape[1:]), (s, a))
+            s = jax.lax.map(lambda sa: jax.vmap(env.step)(*sa), split)
+            s = jax.tree_util.tree_map(lambda x: x.reshape((num_envs,) + x.shape[2:]), s)
         else:
             s = jax.vmap(env.step)(s, a)
         return s, s.metrics["overflow"].sum()
