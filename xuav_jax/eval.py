@@ -104,7 +104,7 @@ def evaluate(scene: str, episodes: int, seed: int, scene_seed: int | None, polic
         goal=rec["goal"].astype(np.float32), outcome=rec["outcome"].astype(np.int32),
         length=rec["length"].astype(np.int32), outcome_names=np.array(OUTCOMES),
         scene=np.array(scene), scene_seed=np.array(-1 if scene_seed is None else scene_seed),
-        seed=np.array(seed), policy=np.array(policy),
+        seed=np.array(seed), policy=np.array(policy), checkpoint=np.array(desc.get("checkpoint", "")),
     )
     if plot:
         plot_topview(env.scene_model, rec, out_dir / f"topview{tag}.png", f"{label}: {100 * row['success_rate']:.0f}% success")

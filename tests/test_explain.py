@@ -1,0 +1,132 @@
+"""Explanations: known gradients -> known top-3 and sentences, action classes, flood fill, round trip."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from xuav_jax import features
+from xuav_jax.explain import explain_window
+from xuav_jax.explain.attribution import make_window_gradients
+from xuav_jax.explain.classes import NONE, classify_velocity, classify_yaw, velocity_command
+from xuav_jax.explain.text import describe, explanation_line, top_features
+from xuav_jax.explain.visual import VisualConfig, flood_fill, seed_pixel
+
+F = {name: i for i, name in enumerate(features.FEATURE_NAMES)}
+
+
+def _linear_policy(weights: np.ndarray):
+    """action = tanh(W x): its gradient at x = 0 is exactly W."""
+    w = jnp.asarray(weights, jnp.float32)
+    return lambda obs: jnp.tanh(obs @ w.T)
+
+
+def test_window_gradients_of_a_linear_policy_are_its_weights():
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=(2, 29))
+    grads = make_window_gradients(_linear_policy(w))(jnp.zeros((5, 29)))
+    np.testing.assert_allclose(np.asarray(grads), w, rtol=1e-5, atol=1e-6)
+    # Averaged over the window: at x != 0 the tanh slope enters, mean over steps.
+    obs = rng.normal(size=(5, 29)).astype(np.float32) * 0.1
+    expect = np.mean([(1 - np.tanh(o @ w.T) ** 2)[:, None] * w for o in obs], axis=0)
+    np.testing.assert_allclose(np.asarray(make_window_gradients(_linear_policy(w))(obs)), expect, rtol=1e-4, atol=1e-6)
+
+
+def test_top3_sign_rule_and_paper_sentences():
+    w = np.zeros((2, 29))
+    # Velocity: the paper's Fig. 7c: Relative Yaw, Obstacle at Grid (2,3) and Grid (3,3), all negative.
+    w[0, F["Relative Yaw"]] = -0.9
+    w[0, F["Depth_23"]] = -0.7
+    w[0, F["Depth_33"]] = -0.5
+    w[0, F["Depth_44"]] = +2.0  # positive: ignored for a decrease
+    # Yaw rate: 2D Distance, Vacant at Grid (1,2) and Obstacle at Grid (3,4), negative (left turn).
+    w[1, F["2D Distance"]] = -0.8
+    w[1, F["Depth_12"]] = -0.6
+    w[1, F["Depth_34"]] = -0.4
+    w[1, F["Velocity"]] = +1.0
+    values = np.zeros(29)
+    values[F["Depth_23"]] = 0.4
+    values[F["Depth_33"]] = 0.3
+    values[F["Depth_34"]] = 0.2  # Depth_12 stays 0: vacant
+    line, chosen = explanation_line("Velocity", "Gradual Decrease", w[0], values)
+    assert line == "Velocity Action : Gradual Decrease Due to : Relative Yaw, Obstacle at Grid (2,3) and Grid (3,3)"
+    assert chosen == [F["Relative Yaw"], F["Depth_23"], F["Depth_33"]]
+    line, _ = explanation_line("Yaw Rate", "Rapid Turn to Left", w[1], values)
+    assert line == "Yaw Rate Action : Rapid Turn to Left Due to : 2D Distance, Vacant at Grid (1,2) and Obstacle at Grid (3,4)"
+    assert explanation_line("Velocity", NONE, w[0], values) == ("Velocity Action : -", [])
+    # Increase / right turn: only positive gradients count.
+    assert top_features(w[0], +1) == [F["Depth_44"]]
+    assert describe([F["Depth_33"], F["Depth_12"], F["Depth_34"]], np.zeros(29)) == \
+        "Vacant at Grid (3,3), Grid (1,2) and Grid (3,4)"
+
+
+def test_explain_window_end_to_end_with_known_policy():
+    w = np.zeros((2, 29))
+    w[1, F["Relative Yaw"]] = 1.0
+    w[1, F["Depth_31"]] = 0.8
+    w[1, F["Depth_11"]] = 0.6
+    obs = np.zeros((10, 29), np.float32)
+    obs[:, F["Depth_31"]] = 0.5
+    obs[:, F["Depth_11"]] = 0.25
+    actions = np.zeros((10, 2), np.float32)
+    actions[:, 0] = -0.5  # constant velocity: '-'
+    actions[:, 1] = 0.3  # 24 deg/s right: gradual turn to right
+    e = explain_window(make_window_gradients(_linear_policy(w)), obs, actions, 3)
+    assert e.lines == ["Velocity Action : -",
+                       "Yaw Rate Action : Gradual Turn to Right Due to : Relative Yaw, Obstacle at Grid (3,1) and Grid (1,1)"]
+
+
+@pytest.mark.parametrize("v, expected", [
+    ([2.0, 2.1, 2.3, 2.4, 2.6], "Gradual Increase"),
+    ([2.0, 2.8, 3.5, 4.0, 4.4], "Rapid Increase"),
+    ([5.0, 4.9, 4.7, 4.6, 4.5], "Gradual Decrease"),
+    ([6.0, 5.0, 4.2, 3.9, 3.5], "Rapid Decrease"),
+    ([2.0, 2.5, 1.9, 2.6, 2.8], NONE),  # dips below the start: not an increase
+    ([3.0, 3.05, 3.02, 3.06, 3.1], NONE),  # too small to distinguish
+])
+def test_velocity_classes(v, expected):
+    assert classify_velocity(np.array(v)) == expected
+
+
+@pytest.mark.parametrize("w, expected", [
+    ([60, 55, 70, 65, 50], "Rapid Turn to Right"),
+    ([20, 15, 25, 18, 22], "Gradual Turn to Right"),
+    ([-20, -15, -25, -18, -22], "Gradual Turn to Left"),
+    ([-60, -55, -70, -65, -50], "Rapid Turn to Left"),
+    ([20, 15, -3, 18, 22], NONE),  # changes sign
+    ([2, 3, 1, 2, 3], NONE),  # too small
+])
+def test_yaw_classes(w, expected):
+    assert classify_yaw(np.array(w, float)) == expected
+
+
+def test_velocity_command_scale():
+    np.testing.assert_allclose(velocity_command(np.array([-1.0, 0.0, 1.0])), [0.0, 4.0, 8.0])
+
+
+def test_flood_fill_separates_two_objects():
+    img = np.full((30, 60), np.inf)
+    img[5:25, 5:20] = 8.0 + np.linspace(0, 1.0, 15)[None, :]  # object A: a slanted face
+    img[10:28, 30:50] = 14.0  # object B
+    img[10:28, 28:30] = 11.0  # a nearer post touching B: a depth jump separates them
+    a = flood_fill(img, (10, 10), abs_tol=0.6, rel_tol=0.05)
+    b = flood_fill(img, (15, 40), abs_tol=0.6, rel_tol=0.05)
+    assert a.sum() == 20 * 15 and not a[:, 25:].any()
+    assert b.sum() == 18 * 20 and not b[:, :30].any()
+    assert flood_fill(img, (0, 0), 0.6, 0.05).sum() == 0  # a vacant seed fills nothing
+
+
+def test_feature_value_to_depth_to_pixel_round_trip():
+    rows, cols = 15 * 3, 60 * 3
+    rng = np.random.default_rng(1)
+    img = rng.uniform(3.0, 25.0, (rows, cols))
+    img[img > 20] = np.inf
+    cell = (3, 4)
+    r0, c0 = 2 * rows // 5, 3 * cols // 5
+    block = img[r0:r0 + rows // 5, c0:c0 + cols // 5]
+    d = np.min(block)
+    value = float(features.depth_to_feature(d))
+    assert float(features.feature_to_depth(value)) == pytest.approx(d, abs=1e-9)
+    i, j = seed_pixel(img, cell, value, VisualConfig())
+    assert img[i, j] == pytest.approx(d, abs=1e-6)
+    assert r0 <= i < r0 + rows // 5 and c0 <= j < c0 + cols // 5
+    assert seed_pixel(img, cell, 0.0, VisualConfig()) is None  # vacant: no pixel

@@ -1,0 +1,169 @@
+"""``python -m xuav_jax.explain --episode 2 --window 91``: explain a window of a flight.
+
+Reads the evaluation recording ``runs/eval/<scene>/episodes.npz`` (``python -m xuav_jax.eval``
+writes it); if there is none it re-runs that evaluation deterministically (same seed, same
+policy, same flights) and says so.  Prints the paper's textual explanation of steps
+``W .. W + size - 1`` and writes, under ``runs/explain/<scene>/ep<k>_w<W>/``:
+``explanation.json`` (gradients, classes, chosen features, text), ``gradients.png`` (Fig. 5a)
+and ``visual.png`` (the flood-filled obstacles in the re-rendered depth image, IV-B).
+``--all`` prints every window of the episode with a distinguishable action, as a timeline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from xuav_jax.scenes import SCENE_KINDS
+
+
+class UsageError(Exception):
+    """A bad argument: one line, exit status 2."""
+
+
+def _int(text: str, lo: int, what: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{what} must be an integer >= {lo}, got {text!r}") from None
+    if v < lo:
+        raise argparse.ArgumentTypeError(f"{what} must be an integer >= {lo}, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m xuav_jax.explain", description=__doc__.split("\n\n")[0].strip("`"))
+    p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="which evaluation recording")
+    p.add_argument("--episode", type=lambda t: _int(t, 0, "--episode"), default=0, help="episode index in the recording")
+    p.add_argument("--window", type=lambda t: _int(t, 0, "--window"), default=0, help="first step W of the window")
+    p.add_argument("--window-size", type=lambda t: _int(t, 2, "--window-size"), default=5,
+                   help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
+    p.add_argument("--all", action="store_true", help="print every window with a distinguishable action (timeline)")
+    p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
+    p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recording names)")
+    p.add_argument("--episodes", type=lambda t: _int(t, 1, "--episodes"), default=100,
+                   help="episodes of the evaluation to re-run when there is no recording")
+    p.add_argument("--seed", type=lambda t: _int(t, 0, "--seed"), default=0,
+                   help="seed of the evaluation to re-run when there is no recording")
+    p.add_argument("--out", default=None, help="output folder (default runs/explain/<scene>/ep<k>_w<W>)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    return p
+
+
+def load_recording(args) -> tuple[dict, Path]:
+    path = Path(args.recording) if args.recording else Path("runs") / "eval" / args.scene / "episodes.npz"
+    if not path.exists():
+        if args.recording:
+            raise UsageError(f"recording {path} does not exist")
+        from xuav_jax.eval import UsageError as EvalUsageError
+        from xuav_jax.eval import evaluate
+
+        print(f"no recording at {path}: re-running the evaluation ({args.episodes} episodes, seed {args.seed}) "
+              f"to re-simulate episode {args.episode} ...", file=sys.stderr)
+        try:
+            evaluate(args.scene, args.episodes, args.seed, None, "sac", args.checkpoint, path.parent, quiet=True, plot=False)
+        except EvalUsageError as e:
+            raise UsageError(str(e)) from None
+    try:
+        with np.load(path) as z:
+            rec = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as e:
+        raise UsageError(f"cannot read recording {path}: {e}") from None
+    for key in ("obs", "action", "xy", "yaw", "length", "outcome"):
+        if key not in rec:
+            raise UsageError(f"recording {path} has no {key!r}; re-run python -m xuav_jax.eval")
+    if str(rec.get("policy", "sac")) != "sac":
+        raise UsageError(f"recording {path} is of the {rec['policy']} policy; explanations need the SAC policy")
+    return rec, path
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+def _run(args) -> int:
+    from xuav_jax import features
+    from xuav_jax.eval import DEFAULT_POLICY, load_policy_fn
+    from xuav_jax.explain import explain_window
+    from xuav_jax.explain.attribution import make_window_gradients
+
+    rec, rec_path = load_recording(args)
+    n_eps = rec["obs"].shape[1]
+    k = args.episode
+    if k >= n_eps:
+        raise UsageError(f"episode {k} is not in {rec_path} (episodes 0..{n_eps - 1})")
+    length = int(rec["length"][k])
+    ws = args.window_size
+    if length < ws:
+        raise UsageError(f"episode {k} has only {length} steps, fewer than the window size {ws}")
+    last = length - ws
+    if not args.all and args.window > last:
+        raise UsageError(f"window {args.window}..{args.window + ws - 1} runs past the end of episode {k} "
+                         f"({length} steps): valid --window is 0..{last}")
+    checkpoint = args.checkpoint or str(rec.get("checkpoint", "")) or str(DEFAULT_POLICY)
+    from xuav_jax.eval import UsageError as EvalUsageError
+
+    try:
+        policy_fn, _ = load_policy_fn("sac", checkpoint if Path(checkpoint).exists() else None)
+    except EvalUsageError as e:
+        raise UsageError(str(e)) from None
+    grads_fn = make_window_gradients(policy_fn)
+    obs, act = rec["obs"][:length, k], rec["action"][:length, k]
+    outcome = str(rec["outcome_names"][int(rec["outcome"][k])]) if "outcome_names" in rec else str(int(rec["outcome"][k]))
+
+    if args.all:
+        print(f"episode {k} ({length} steps, {outcome}): windows of {ws} steps with a distinguishable action")
+        rows = []
+        for w in range(0, last + 1):
+            e = explain_window(grads_fn, obs, act, w, ws)
+            if all(c == "-" for c in e.classes.values()):
+                continue
+            rows.append(e.to_json())
+            print(f"[{w:4d}-{w + ws - 1:4d}]  " + "\n              ".join(e.lines))
+        out = Path(args.out) if args.out else Path("runs") / "explain" / args.scene / f"ep{k}_all"
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "timeline.json").write_text(json.dumps({"episode": k, "window_size": ws, "windows": rows}, indent=2) + "\n")
+        print(f"({len(rows)} windows; wrote {out}/timeline.json)")
+        return 0
+
+    w = args.window
+    e = explain_window(grads_fn, obs, act, w, ws)
+    print(f"episode {k}, steps {w} to {w + ws - 1} ({outcome} flight):")
+    for line in e.lines:
+        print(line)
+    out = Path(args.out) if args.out else Path("runs") / "explain" / args.scene / f"ep{k}_w{w}"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot write to {out}: {err.strerror}") from None
+    payload = {"scene": args.scene, "episode": k, "recording": str(rec_path), "checkpoint": checkpoint, **e.to_json()}
+    if not args.no_plots:
+        from xuav_jax.env import make_env
+        from xuav_jax.explain.visual import Renderer, VisualConfig, plot_gradients, plot_visual, segments
+
+        seed = int(rec.get("scene_seed", -1))
+        env = make_env(args.scene, None if seed < 0 else seed)
+        cfg = VisualConfig()
+        image = Renderer(env, cfg)(rec["xy"][w, k], rec["yaw"][w, k])
+        chosen_depth = sorted({i for v in e.chosen.values() for i in v})
+        masks = segments(image, chosen_depth, e.values, cfg)
+        title = f"episode {k}, steps {w}-{w + ws - 1}: " + " | ".join(e.lines)
+        plot_visual(image, masks, out / "visual.png", title)
+        plot_gradients(e.gradients, e.chosen, e.classes, out / "gradients.png", f"episode {k}, steps {w}-{w + ws - 1}")
+        payload["highlighted"] = {features.FEATURE_NAMES[i]: int(m.sum()) for i, m in masks.items()}
+    (out / "explanation.json").write_text(json.dumps(payload, indent=2) + "\n")
+    print(f"(wrote {out}/)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""Visual explanation (paper IV-B): the obstacle behind a depth feature, flood-filled.
+
+The depth image of the window's first step is re-rendered from the recorded pose with the
+env's camera at ``upscale`` times its resolution (an odd factor, so every low-resolution ray
+is also a ray of the high-resolution image: pixel ``(i, j)`` is ``(u*i + u//2, u*j + u//2)``).
+For each chosen depth feature that marks an obstacle, the pixel of its cell whose depth
+equals the feature's depth is the seed; neighbouring pixels join while the depth stays
+continuous (:func:`flood_fill`); the structure is coloured by depth with a colormap.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from xuav_jax import depth, features
+
+
+@dataclasses.dataclass(frozen=True)
+class VisualConfig:
+    """Settings of the visual explanation."""
+
+    upscale: int = 3
+    """odd factor by which the rendered image is finer than the env's depth camera"""
+    abs_tol: float = 0.6
+    """metres: neighbouring pixels of one structure differ by at most this ..."""
+    rel_tol: float = 0.05
+    """... plus this fraction of the depth"""
+    match_tol: float = 1e-3
+    """metres: a seed pixel's depth must equal the feature's depth within this"""
+
+
+def flood_fill(image: np.ndarray, seed: tuple[int, int], abs_tol: float, rel_tol: float) -> np.ndarray:
+    """Mask of the pixels connected to ``seed`` (4-neighbours) through continuous depth.
+
+    ``image`` (H, W) is planar depth with ``inf`` for vacant pixels; a neighbour joins when
+    it is finite and ``|d_neighbour - d_pixel| <= abs_tol + rel_tol * d_pixel``.
+    """
+    h, w = image.shape
+    mask = np.zeros((h, w), bool)
+    if not np.isfinite(image[seed]):
+        return mask
+    mask[seed] = True
+    queue = collections.deque([seed])
+    while queue:
+        i, j = queue.popleft()
+        d = image[i, j]
+        tol = abs_tol + rel_tol * d
+        for a, b in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)):
+            if 0 <= a < h and 0 <= b < w and not mask[a, b]:
+                nd = image[a, b]
+                if np.isfinite(nd) and abs(nd - d) <= tol:
+                    mask[a, b] = True
+                    queue.append((a, b))
+    return mask
+
+
+def seed_pixel(image: np.ndarray, cell: tuple[int, int], feature_value: float, cfg: VisualConfig) -> tuple[int, int] | None:
+    """The pixel of grid ``cell`` (1-based row, col) whose depth equals the feature's depth."""
+    target = float(features.feature_to_depth(feature_value))
+    if not np.isfinite(target):
+        return None
+    h, w = image.shape
+    rh, cw = h // features.GRID_ROWS, w // features.GRID_COLS
+    r0, c0 = (cell[0] - 1) * rh, (cell[1] - 1) * cw
+    block = image[r0:r0 + rh, c0:c0 + cw]
+    err = np.abs(np.where(np.isfinite(block), block, np.inf) - target)
+    i, j = np.unravel_index(np.argmin(err), err.shape)
+    if err[i, j] > cfg.match_tol:
+        return None
+    return int(r0 + i), int(c0 + j)
+
+
+class Renderer:
+    """Re-renders planar depth images from recorded poses with an env's camera, finer."""
+
+    def __init__(self, env, cfg: VisualConfig = VisualConfig()):
+        if cfg.upscale < 1 or cfg.upscale % 2 == 0:
+            raise ValueError("upscale must be an odd positive integer")
+        self.cfg = cfg
+        base = env.config.camera
+        self.camera = dataclasses.replace(base, cols_per_cell=base.cols_per_cell * cfg.upscale,
+                                          rows_per_cell=base.rows_per_cell * cfg.upscale)
+        tables = env.tables.replace(dirs=jnp.asarray(depth.ray_directions(self.camera), jnp.float32))
+        cam = self.camera
+
+        @jax.jit
+        def render(xy, yaw):
+            dist, _ = depth.cast(tables, xy, yaw, cam)
+            return depth.planar_depth(tables, dist, cam)
+
+        self._render = render
+
+    def __call__(self, xy, yaw) -> np.ndarray:
+        """Planar depth image (rows * upscale, cols * upscale), metres, inf where vacant."""
+        return np.asarray(self._render(jnp.asarray(xy, jnp.float32), jnp.float32(yaw)))
+
+
+def segments(image: np.ndarray, chosen: list[int], values: np.ndarray, cfg: VisualConfig) -> dict[int, np.ndarray]:
+    """Flood-filled masks for the chosen depth features that mark obstacles (value > 0)."""
+    out = {}
+    for i in chosen:
+        if i >= features.NUM_DEPTH or values[i] <= 0:
+            continue
+        seed = seed_pixel(image, features.depth_cell(i), float(values[i]), cfg)
+        if seed is not None:
+            out[i] = flood_fill(image, seed, cfg.abs_tol, cfg.rel_tol)
+    return out
+
+
+def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: str, depth_range: float = features.DEPTH_RANGE) -> None:
+    """The depth image with the 5x5 grid and the flood-filled obstacles coloured by depth."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h, w = image.shape
+    fig, ax = plt.subplots(figsize=(9, 9 * h / w + 1.2))
+    shown = np.where(np.isfinite(image), image, np.nan)
+    ax.imshow(shown, cmap="gray", vmin=0, vmax=depth_range, interpolation="nearest")
+    union = np.zeros_like(image, bool)
+    for m in masks.values():
+        union |= m
+    if union.any():
+        coloured = np.where(union, image, np.nan)
+        im = ax.imshow(coloured, cmap="turbo_r", vmin=0, vmax=depth_range, interpolation="nearest")
+        fig.colorbar(im, ax=ax, fraction=0.03, pad=0.02, label="depth of highlighted obstacle (m)")
+    for k in range(1, features.GRID_COLS):
+        ax.axvline(k * w / features.GRID_COLS - 0.5, color="w", lw=0.8)
+    for k in range(1, features.GRID_ROWS):
+        ax.axhline(k * h / features.GRID_ROWS - 0.5, color="w", lw=0.8)
+    for i in masks:
+        r, c = features.depth_cell(i)
+        ax.text((c - 0.5) * w / 5, (r - 0.5) * h / 5, f"({r},{c})", color="w", ha="center", va="center",
+                fontsize=10, weight="bold")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_gradients(grads: np.ndarray, chosen: dict[str, list[int]], classes: dict[str, str], path, title: str) -> None:
+    """Fig. 5a: window-mean gradients of each action over the 29 named features."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True)
+    x = np.arange(features.NUM_FEATURES)
+    for ax, row, name in zip(axes, grads, features.ACTION_NAMES):
+        picked = set(chosen.get(name, []))
+        colours = ["#d32f2f" if i in picked else ("#1565c0" if v >= 0 else "#90a4ae") for i, v in enumerate(row)]
+        ax.bar(x, row, color=colours)
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_ylabel(f"d {name} / d feature")
+        ax.set_title(f"{name} action: {classes.get(name, '-')} (chosen in red)", fontsize=10)
+    axes[-1].set_xticks(x)
+    axes[-1].set_xticklabels(features.FEATURE_NAMES, rotation=70, fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
