@@ -31,6 +31,8 @@ SMALL = {  # 80 env steps per call, updates from the 8th iteration on
     "critic_hidden": (16, 16),
     "checkpoint_every_s": 0.0,
     "eval_episodes": 0,
+    "eval_every_s": 0.0,
+    "time_budget_s": 0.0,
 }
 CONFIG = replace_flat(PRESETS["cpu"], **SMALL)
 
@@ -215,3 +217,29 @@ def test_killed_run_resumes_from_last_checkpoint(tmp_path):
     policy_fn, card = load_policy(run / "policy", obs_size=2, action_size=1)
     assert card["env_steps"] == steps + 160 and card["final_success_rate"] == result["final_success_rate"]
     assert policy_fn(jnp.zeros((3, 2))).shape == (3, 1)
+
+
+def test_evaluations_during_training_pick_and_ship_the_best_policy(tmp_path):
+    flags = ["--env", "toy", "--runs-dir", str(tmp_path), "--name", "e", *_flags(SMALL)]
+    proc = _cli(*flags, "--total-env-steps", "480", "--eval-every-s", "0.001", "--eval-during-episodes", "8",
+                "--eval-episodes", "8", "--result-json", str(tmp_path / "r.json"))
+    out, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err
+    result = json.loads((tmp_path / "r.json").read_text())
+    evals = result["eval_curve"]
+    assert len(evals["success_rate"]) >= 2 and evals["env_steps"] == sorted(evals["env_steps"])
+    best = max(evals["success_rate"])
+    best_steps = [s for s, r in zip(evals["env_steps"], evals["success_rate"]) if r == best][-1]
+    assert result["policy_env_steps"] == best_steps  # the shipped policy is the best evaluated one
+    card = json.loads((tmp_path / "e" / "policy.json").read_text())
+    assert card["env_steps"] == best_steps
+    assert json.loads((tmp_path / "e" / "best_policy.json").read_text())["selection_success_rate"] == best
+
+
+def test_time_budget_stops_training(tmp_path):
+    flags = ["--env", "toy", "--runs-dir", str(tmp_path), "--name", "t", *_flags(SMALL)]
+    proc = _cli(*flags, "--total-env-steps", "100000000", "--time-budget-s", "3", "--result-json", str(tmp_path / "r.json"))
+    out, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert 3.0 <= result["wall_clock_s"] < 60.0 and result["env_steps"] < 100000000

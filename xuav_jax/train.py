@@ -32,6 +32,8 @@ from pathlib import Path
 
 from xuav_jax.sac import config as cfg
 
+PROCESS_START = time.perf_counter()  # the result also reports wall clock from process start
+
 ENVS = ("suburban", "urban", "toy")
 CHECKPOINT = "checkpoint.msgpack"
 CSV_FIELDS = (
@@ -138,7 +140,7 @@ def _curve(rows: list[dict]) -> dict:
     }
 
 
-def _plot(curve: dict, path: Path, title: str) -> None:
+def _plot(curve: dict, path: Path, title: str, evals: list[dict] | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,14 +159,30 @@ def _plot(curve: dict, path: Path, title: str) -> None:
         ax.legend(loc="lower right")
     else:
         ax.plot(t, rates, lw=1.5, marker=".")
+    if evals:
+        ax.plot([p["wall_clock_s"] / scale for p in evals], [p["success_rate"] for p in evals], "s-", color="k",
+                ms=5, lw=1.2, label="deterministic evaluation")
+        ax.legend(loc="lower right")
     ax.set_xlabel(f"wall clock ({unit})")
-    ax.set_ylabel("success rate of finished episodes")
+    ax.set_ylabel("success rate")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _evaluate_during(env, trainer, ts, config, env_steps: int, wall_clock: float) -> dict:
+    """Deterministic success on ``eval_during_episodes`` episodes (seeds apart from the final eval's)."""
+    import jax
+
+    from xuav_jax.sac.networks import policy_apply
+    from xuav_jax.sac.training import evaluate_policy
+
+    key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 0xE7A1)
+    out = evaluate_policy(env, policy_apply, trainer.policy_params(ts), config.eval_during_episodes, key)
+    return {"env_steps": env_steps, "wall_clock_s": round(wall_clock, 3), "success_rate": float(out["success_rate"])}
 
 
 def _ratio(num: float, den: float) -> float:
@@ -229,12 +247,20 @@ def run_training(
 
         bar = tqdm(total=config.total_env_steps, initial=env_steps, unit="step", unit_scale=True, dynamic_ncols=True)
     t_start = time.perf_counter()
-    t_prev = t_last_ckpt = t_last_log = t_start
+    t_prev = t_last_ckpt = t_last_log = t_last_eval = t_start
+    evals: list[dict] = []  # deterministic evaluations during training (selection seeds)
+    best = None
+    if resume and (run_dir / "evals.json").is_file() and (run_dir / "best_policy.json").is_file():
+        evals = [p for p in json.loads((run_dir / "evals.json").read_text()) if p["env_steps"] <= env_steps]
+        params, card = ckpt.load_policy_params(run_dir / "best_policy", obs_size, action_size)
+        if card.get("env_steps", 0) <= env_steps:
+            best = {"env_steps": card["env_steps"], "success_rate": card["selection_success_rate"], "params": params}
     wall0 = wall_clock
     try:
         with csv_path.open("a", newline="") as csv_file:
             csv_writer = csv.DictWriter(csv_file, fieldnames=CSV_FIELDS)
-            while env_steps < config.total_env_steps:
+            while env_steps < config.total_env_steps and not (
+                    config.time_budget_s > 0 and wall_clock >= config.time_budget_s):
                 ts, env_state, buffer, s = trainer.train_call(ts, env_state, buffer)
                 s = jax.device_get(s)
                 now = time.perf_counter()
@@ -280,6 +306,22 @@ def run_training(
                 elif progress and now - t_last_log >= 30.0:
                     print(f"[{env_steps}/{config.total_env_steps} steps, {wall_clock:.0f}s] {status}", flush=True)
                     t_last_log = now
+                if config.eval_every_s > 0 and (now - t_last_eval >= config.eval_every_s
+                                                or env_steps >= config.total_env_steps
+                                                or (config.time_budget_s > 0 and wall_clock >= config.time_budget_s)):
+                    point = _evaluate_during(env, trainer, ts, config, env_steps, wall_clock)
+                    t_last_eval = time.perf_counter()
+                    t_prev = t_last_eval  # keep steps/s about training; the wall clock includes evaluations
+                    wall_clock = wall0 + (t_last_eval - t_start)
+                    evals.append(point)
+                    if best is None or point["success_rate"] >= best["success_rate"]:
+                        best = {**point, "params": jax.device_get(trainer.policy_params(ts))}
+                        ckpt.export_policy(run_dir / "best_policy", best["params"], config, obs_size, action_size,
+                                           {"env": env_name, "env_steps": env_steps, "selection_success_rate": point["success_rate"]})
+                    ckpt.atomic_write_bytes(run_dir / "evals.json", (json.dumps(evals, indent=1) + "\n").encode())
+                    if bar is None and progress:
+                        print(f"[eval at {env_steps} steps, {wall_clock:.0f}s] deterministic success "
+                              f"{point['success_rate']:.2f} over {config.eval_during_episodes} episodes", flush=True)
                 if now - t_last_ckpt >= config.checkpoint_every_s:
                     ckpt.save_checkpoint(ckpt_path, ts, config, obs_size, action_size, extra())
                     t_last_ckpt = time.perf_counter()
@@ -290,16 +332,19 @@ def run_training(
 
     ckpt.save_checkpoint(ckpt_path, ts, config, obs_size, action_size, extra())
     policy_params = trainer.policy_params(ts)
+    if best is not None:  # ship the best evaluated policy, report it on fresh episodes below
+        policy_params = jax.device_put(best["params"])
     final = None
     if config.eval_episodes > 0:
         key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 0x5EED)  # same episodes on every call
         final = evaluate_policy(env, policy_apply, policy_params, config.eval_episodes, key)
     final_success = None if final is None else final["success_rate"]
-    card = {"env": env_name, "env_steps": env_steps, "final_success_rate": final_success}
+    chosen_steps = env_steps if best is None else int(best["env_steps"])
+    card = {"env": env_name, "env_steps": chosen_steps, "final_success_rate": final_success}
     ckpt.export_policy(run_dir / "policy", policy_params, config, obs_size, action_size, card)
 
     curve = _curve(rows)
-    _plot(curve, run_dir / "success_vs_time.png", f"{env_name}: {run_dir.name}")
+    _plot(curve, run_dir / "success_vs_time.png", f"{env_name}: {run_dir.name}", evals)
     device = jax.devices()[0]
     result = {
         "env": env_name,
@@ -307,6 +352,7 @@ def run_training(
         "final_success_rate": final_success,
         "final_eval": final,
         "wall_clock_s": round(wall_clock, 3),
+        "process_wall_clock_s": round(time.perf_counter() - PROCESS_START, 3),
         "env_steps": env_steps,
         "iterations": int(ts.iteration),
         "updates": int(ts.updates),
@@ -314,6 +360,8 @@ def run_training(
         "command": command,
         "config": cfg.to_dict(config),
         "curve": curve,
+        "eval_curve": {k: [p[k] for p in evals] for k in ("env_steps", "wall_clock_s", "success_rate")},
+        "policy_env_steps": chosen_steps,
     }
     text = json.dumps(result, indent=2) + "\n"
     (run_dir / "result.json").write_text(text)

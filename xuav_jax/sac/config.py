@@ -47,6 +47,7 @@ class TrainConfig:
 
     num_envs: int = _field(16, "parallel environments stepped by each training iteration")
     total_env_steps: int = _field(200_000, "stop after this many environment steps (summed over envs)")
+    time_budget_s: float = _field(0.0, "also stop once training has run this many wall-clock seconds (0 = no limit)")
     updates_per_iteration: int = _field(4, "SAC gradient updates after each vectorised env step")
     iterations_per_call: int = _field(50, "training iterations fused into one jitted lax.scan call (one log point)")
     replay_capacity: int = _field(300_000, "replay ring-buffer capacity in transitions")
@@ -54,12 +55,22 @@ class TrainConfig:
     seed: int = _field(0, "random seed (networks, envs, sampling)")
     checkpoint_every_s: float = _field(300.0, "wall-clock seconds between checkpoints (0 = after every call)")
     eval_episodes: int = _field(100, "deterministic-policy evaluation episodes at the end of training")
+    eval_every_s: float = _field(0.0, "wall-clock seconds between deterministic evaluations during training, which pick the best policy (0 = none: the last policy ships)")
+    eval_during_episodes: int = _field(100, "episodes per evaluation during training (seeds distinct from the final evaluation's)")
     sac: SACConfig = dataclasses.field(default_factory=SACConfig, metadata={"doc": "algorithm hyperparameters"})
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # 2 CPU cores: one update at batch 256 costs ~9 ms, so few envs and few updates per step.
-    "cpu": TrainConfig(),
+    # 2 CPU cores: one update at batch 256 costs ~7 ms, so few envs and few updates per step.
+    # `make train` stops after 25 min of training (the issue allows 45 with compilation and the
+    # final evaluation), evaluating every 4 min to ship the best policy.
+    "cpu": TrainConfig(
+        total_env_steps=20_000_000,
+        time_budget_s=1500.0,
+        eval_every_s=240.0,
+        checkpoint_every_s=120.0,
+        replay_capacity=1_000_000,
+    ),
     # One H100: updates, not envs, dominate, so many envs and big batches per update.
     "gpu": TrainConfig(
         num_envs=1024,
@@ -144,6 +155,9 @@ def validate(config: TrainConfig) -> None:
         (c.replay_capacity >= s.batch_size, "replay_capacity must be >= batch_size"),
         (c.learning_starts >= 0, "learning_starts must be >= 0"),
         (c.checkpoint_every_s >= 0, "checkpoint_every_s must be >= 0"),
+        (c.time_budget_s >= 0, "time_budget_s must be >= 0"),
+        (c.eval_every_s >= 0, "eval_every_s must be >= 0"),
+        (c.eval_during_episodes >= 1, "eval_during_episodes must be >= 1"),
         (c.eval_episodes >= 0, "eval_episodes must be >= 0"),
         (len(s.actor_hidden) >= 1 and len(s.critic_hidden) >= 1, "actor_hidden and critic_hidden need at least one layer"),
         (all(w >= 1 for w in s.actor_hidden) and all(w >= 1 for w in s.critic_hidden), "hidden widths must be >= 1"),
