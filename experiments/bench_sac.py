@@ -1,0 +1,68 @@
+"""SAC gradient updates per second at several batch sizes, inside the real training iteration.
+
+``python -m experiments.bench_sac [--batch-sizes 256,4096,16384]`` builds the trainer on the
+suburban env with few envs (``--num-envs``) and many updates per iteration, so the update
+dominates; after a warm-up call it times whole jitted calls (replay filled with real
+transitions first).  Writes ``experiments/results/bench_sac.json`` (or ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.bench_sac", description=__doc__.split("\n\n")[0])
+    p.add_argument("--batch-sizes", default="256,4096,16384", help="comma-separated batch sizes")
+    p.add_argument("--num-envs", type=int, default=16, help="envs stepped per iteration")
+    p.add_argument("--updates", type=int, default=32, help="updates per iteration")
+    p.add_argument("--calls", type=int, default=3, help="timed calls per batch size")
+    p.add_argument("--out", default=str(RESULTS / "bench_sac.json"), help="result JSON path")
+    args = p.parse_args(argv)
+    import jax
+
+    from xuav_jax.env import make_env
+    from xuav_jax.sac.config import PRESETS, replace_flat
+    from xuav_jax.sac.training import make_trainer
+
+    env = make_env("suburban")
+    dev = jax.devices()[0]
+    out = {"command": "python -m experiments.bench_sac " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "device": f"{dev.platform}: {dev.device_kind}", "networks": "actor 256x256, twin critics 256x256 + LayerNorm",
+           "rows": []}
+    for bs in [int(x) for x in args.batch_sizes.split(",")]:
+        cfg = replace_flat(PRESETS["cpu"], num_envs=args.num_envs, updates_per_iteration=args.updates,
+                           iterations_per_call=10, batch_size=bs, learning_starts=0,
+                           replay_capacity=max(4 * bs, 65536))
+        tr = make_trainer(env, cfg)
+        ts = tr.init(jax.random.PRNGKey(0))
+        ts, es, buf = tr.reset(ts)
+        # Fill the replay beyond one batch with real transitions before timing.
+        while int(buf.size) < bs:
+            ts, es, buf, _ = tr.train_call(ts, es, buf)
+        for _ in range(2):
+            ts, es, buf, s = tr.train_call(ts, es, buf)
+        jax.block_until_ready(ts)
+        t0 = time.perf_counter()
+        for _ in range(args.calls):
+            ts, es, buf, s = tr.train_call(ts, es, buf)
+        jax.block_until_ready(ts)
+        dt = time.perf_counter() - t0
+        updates = args.calls * 10 * args.updates
+        row = {"batch_size": bs, "updates_per_s": updates / dt, "ms_per_update": 1e3 * dt / updates,
+               "samples_per_s": updates * bs / dt}
+        out["rows"].append(row)
+        print(f"batch {bs:6d}: {row['updates_per_s']:9.0f} updates/s  {row['ms_per_update']:.3f} ms/update  "
+              f"{row['samples_per_s'] / 1e6:.2f} M samples/s", flush=True)
+    Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
