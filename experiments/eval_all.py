@@ -1,0 +1,56 @@
+"""Table I, reproduced and extended: the shipped policy and the straight baseline on every scene.
+
+``python -m experiments.eval_all [--episodes 100] [--scene-seeds 1,2,3]`` evaluates (with
+``xuav_jax.eval.evaluate``) the committed suburban and urban scenes and the layouts of
+``--scene-seeds`` of each kind, which training never saw, for both the SAC policy and the
+fly-straight baseline; writes ``experiments/results/eval_table.json`` and ``eval_table.md``
+(the paper's table layout) and the top-view figures of the committed scenes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.eval_all", description=__doc__.split("\n\n")[0])
+    p.add_argument("--episodes", type=int, default=100, help="episodes per row")
+    p.add_argument("--seed", type=int, default=0, help="goal/heading seed")
+    p.add_argument("--scene-seeds", default="1,2,3", help="comma-separated unseen layout seeds per kind")
+    p.add_argument("--checkpoint", default=None, help="policy (default: the shipped one)")
+    args = p.parse_args(argv)
+    from xuav_jax.eval import evaluate, format_table
+
+    seeds = [None] + [int(s) for s in args.scene_seeds.split(",") if s]
+    rows, timings = [], []
+    for scene in ("suburban", "urban"):
+        for scene_seed in seeds:
+            for policy in ("sac", "straight"):
+                out = Path("runs") / "eval_all" / f"{scene}_{'committed' if scene_seed is None else scene_seed}"
+                t = time.perf_counter()
+                row = evaluate(scene, args.episodes, args.seed, scene_seed, policy, args.checkpoint, out, quiet=True,
+                               plot=scene_seed is None)
+                row["wall_s_including_env_build_and_compile"] = round(time.perf_counter() - t, 1)
+                rows.append(row)
+                print(format_table([row]).splitlines()[-1], flush=True)
+                if scene_seed is None:
+                    tag = "" if policy == "sac" else "_straight"
+                    shutil.copyfile(out / f"topview{tag}.png", RESULTS / f"topview_{scene}{tag}.png")
+    table = format_table(rows)
+    print("\n" + table)
+    (RESULTS / "eval_table.json").write_text(json.dumps({
+        "command": "python -m experiments.eval_all " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "rows": rows}, indent=2) + "\n")
+    (RESULTS / "eval_table.md").write_text("```\n" + table + "\n```\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
