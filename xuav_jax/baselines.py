@@ -7,17 +7,19 @@ import jax.numpy as jnp
 
 from xuav_jax import features
 
-ALIGN_TOLERANCE = 0.05  # |relative yaw| / pi below which the baseline flies (9 deg)
+ALIGN_TOLERANCE = 0.01  # |relative yaw| / pi below which the baseline flies (1.8 deg)
 YAW_GAIN = 4.0  # yaw-rate action per unit of normalised relative yaw
+SETTLED_YAW_RATE = 0.05  # |yaw rate| / omega_max below which the turn has settled (4 deg/s)
 
 
 def straight_policy(obs: jnp.ndarray) -> jnp.ndarray:
-    """Turn in place to face the goal, then fly straight at it at full speed.
+    """Turn in place to face the goal, wait for the turn to settle, then fly straight at full speed.
 
     Ignores the depth features entirely.  ``obs`` (..., 29) -> action (..., 2) in [-1, 1].
     """
     rel = obs[..., features.IDX_RELATIVE_YAW]  # theta / pi, positive = goal to the right
     yaw_action = jnp.clip(YAW_GAIN * rel, -1.0, 1.0)
-    aligned = jnp.abs(rel) < ALIGN_TOLERANCE
+    aligned = (jnp.abs(rel) < ALIGN_TOLERANCE) & (jnp.abs(obs[..., features.IDX_YAW_RATE]) < SETTLED_YAW_RATE)
+    aligned |= obs[..., features.IDX_VELOCITY] > 0.05  # once flying, keep flying
     vel_action = jnp.where(aligned, 1.0, -1.0)  # -1 = hover (0 m/s), 1 = 8 m/s
     return jnp.stack([vel_action, yaw_action], axis=-1)

@@ -2,8 +2,9 @@
 
 A UAV at 20 m altitude starts at the origin with a random heading and must reach a goal
 120 m away at a random bearing (paper V-A).  The MJX model holds the UAV alone (planar
-slide joints ``x``, ``y`` and a yaw hinge, driven by velocity actuators with a first-order
-response and force limits; see :mod:`xuav_jax.scenes.mjcf`); the scene's obstacles are static
+slide joints ``x``, ``y`` and a yaw hinge with force/torque motors, which
+:func:`velocity_controller` drives at every physics substep for a first-order velocity
+response with acceleration limits; see :mod:`xuav_jax.scenes.mjcf`); the scene's obstacles are static
 and live in :class:`xuav_jax.depth.SceneTables`, which the depth camera and the obstacle
 distance read.
 
@@ -41,7 +42,8 @@ from xuav_jax import depth, features, reward
 from xuav_jax._quiet import mjx, mujoco
 from xuav_jax.scenes import SCENE_KINDS, scene_xml
 from xuav_jax.scenes.layout import FLIGHT_ALTITUDE, GOAL_CLEARANCE, WORKSPACE_HALF
-from xuav_jax.scenes.mjcf import TIMESTEP, uav_only_xml
+from xuav_jax.scenes.mjcf import (MAX_ACCEL, MAX_YAW_ACCEL, TIMESTEP, UAV_IZZ, UAV_MASS, VEL_TIME_CONSTANT,
+                                  YAW_TIME_CONSTANT, uav_only_xml)
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 OUTCOMES = ("running", "success", "crash", "out_of_bounds", "time_limit")
@@ -98,6 +100,22 @@ def load_scene_model(scene: str = "suburban", scene_seed: int | None = None, pat
     except ValueError as e:  # mujoco's parse errors
         detail = " ".join(str(e).split()) or "parse error"
         raise SceneError(f"malformed MJCF ({path or scene}): {detail}") from None
+
+
+def velocity_controller(qvel: jax.Array, v_world: jax.Array, w_cmd_mj: jax.Array) -> jax.Array:
+    """Motor forces (fx, fy, torque z) for a first-order response to the velocity command.
+
+    ``F = m (v_cmd - v) / tau`` with ``|F| <= m * MAX_ACCEL`` (a planar magnitude limit) and
+    ``T = I (w_cmd - w) / tau_yaw`` with ``|T| <= I * MAX_YAW_ACCEL``; ``w_cmd_mj`` is in
+    MuJoCo's sign (counter-clockwise positive).
+    """
+    f = UAV_MASS * (v_world - qvel[:2]) / VEL_TIME_CONSTANT
+    f_max = UAV_MASS * MAX_ACCEL
+    norm = jnp.linalg.norm(f)
+    f = f * jnp.minimum(1.0, f_max / jnp.maximum(norm, 1e-9))
+    t_max = UAV_IZZ * MAX_YAW_ACCEL
+    t = jnp.clip(UAV_IZZ * (w_cmd_mj - qvel[2]) / YAW_TIME_CONSTANT, -t_max, t_max)
+    return jnp.concatenate([f, t[None]]).astype(jnp.float32)
 
 
 def wrap_angle(a):
@@ -246,10 +264,13 @@ class NavEnv(Env):
         v_cmd = (a[0] + 1.0) * 0.5 * features.V_MAX
         w_cmd = a[1] * features.OMEGA_MAX  # paper sign: positive = right
         data = state.pipeline_state
-        yaw0 = data.qpos[2]
-        ctrl = jnp.stack([v_cmd * jnp.cos(yaw0), v_cmd * jnp.sin(yaw0), -w_cmd])
-        data = data.replace(ctrl=ctrl)
-        data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self._mjx_model, d), data)
+
+        def substep(_, d):
+            yaw_now = d.qpos[2]  # the velocity command is along the current heading
+            v_world = v_cmd * jnp.stack([jnp.cos(yaw_now), jnp.sin(yaw_now)])
+            return mjx.step(self._mjx_model, d.replace(ctrl=velocity_controller(d.qvel, v_world, -w_cmd)))
+
+        data = jax.lax.fori_loop(0, cfg.substeps, substep, data)
         xy, yaw = data.qpos[:2], data.qpos[2]
         goal = state.info["goal"]
 

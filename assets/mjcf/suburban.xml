@@ -728,8 +728,8 @@
     </body>
   </worldbody>
   <actuator>
-    <velocity name="vx" joint="x" kv="12.6000" forcelimited="true" forcerange="-25.2000 25.2000"/>
-    <velocity name="vy" joint="y" kv="12.6000" forcelimited="true" forcerange="-25.2000 25.2000"/>
-    <velocity name="wz" joint="yaw" kv="1.7500" forcelimited="true" forcerange="-2.4435 2.4435"/>
+    <motor name="fx" joint="x" gear="1" ctrllimited="true" ctrlrange="-25.2000 25.2000"/>
+    <motor name="fy" joint="y" gear="1" ctrllimited="true" ctrlrange="-25.2000 25.2000"/>
+    <motor name="tz" joint="yaw" gear="1" ctrllimited="true" ctrlrange="-2.4435 2.4435"/>
   </actuator>
 </mujoco>

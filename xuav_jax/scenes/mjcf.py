@@ -59,18 +59,22 @@ def uav_body_xml(indent: str = "    ") -> str:
 
 
 def actuators_xml(indent: str = "  ") -> str:
-    """Velocity actuators with a first-order response and force limits."""
-    kv = UAV_MASS / VEL_TIME_CONSTANT
-    kv_yaw = UAV_IZZ / YAW_TIME_CONSTANT
+    """Force/torque motors on the three joints; the env's velocity controller drives them.
+
+    The controller (:func:`xuav_jax.env.velocity_controller`) is a first-order velocity
+    response whose planar acceleration is limited in *magnitude* (``MAX_ACCEL``), so the UAV
+    accelerates the same way in every direction (per-axis force limits would let it
+    accelerate 41% harder diagonally and bend straight paths).
+    """
     f_max = UAV_MASS * MAX_ACCEL
     t_max = UAV_IZZ * MAX_YAW_ACCEL
     i = indent
     return "\n".join(
         [
             f"{i}<actuator>",
-            f'{i}  <velocity name="vx" joint="x" kv="{kv:.4f}" forcelimited="true" forcerange="{-f_max:.4f} {f_max:.4f}"/>',
-            f'{i}  <velocity name="vy" joint="y" kv="{kv:.4f}" forcelimited="true" forcerange="{-f_max:.4f} {f_max:.4f}"/>',
-            f'{i}  <velocity name="wz" joint="yaw" kv="{kv_yaw:.4f}" forcelimited="true" forcerange="{-t_max:.4f} {t_max:.4f}"/>',
+            f'{i}  <motor name="fx" joint="x" gear="1" ctrllimited="true" ctrlrange="{-f_max:.4f} {f_max:.4f}"/>',
+            f'{i}  <motor name="fy" joint="y" gear="1" ctrllimited="true" ctrlrange="{-f_max:.4f} {f_max:.4f}"/>',
+            f'{i}  <motor name="tz" joint="yaw" gear="1" ctrllimited="true" ctrlrange="{-t_max:.4f} {t_max:.4f}"/>',
             f"{i}</actuator>",
         ]
     )
