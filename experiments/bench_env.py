@@ -6,6 +6,11 @@ same step with brute-force ``mjx.ray`` over every geom.  Steps run ``--scan`` at
 ``lax.scan`` (one dispatch per chunk) with random actions, after a warm-up of three calls.
 Writes ``experiments/results/bench_env.json`` (or ``--out``), naming the device and settings.
 The script runs unchanged on a GPU; pass larger ``--envs`` there.
+
+``--devices N`` splits every env count over N local devices (``shard_map``, no communication;
+default: all of them) and reports total and per-device env-steps/s.  On a CPU, make N host
+devices first: ``XLA_FLAGS=--xla_force_host_platform_device_count=2 make bench ARGS="--devices 2"``
+(or ``make bench DEVICES=2``).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from xuav_jax.env import make_env
+from xuav_jax.parallel import REPLICATED, SPLIT, DataParallel, DeviceError, device_mesh
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -35,30 +41,37 @@ def _ints(text: str) -> list[int]:
     return vals
 
 
-def time_step(env, num_envs: int, scan: int, min_seconds: float, seed: int = 0, chunk: int = 0) -> dict:
+def time_step(env, num_envs: int, scan: int, min_seconds: float, seed: int = 0, chunk: int = 0,
+              devices: int = 1) -> dict:
     """env-steps/s of ``jit(vmap(step))`` at ``num_envs``, ``scan`` steps per call.
 
     ``chunk`` > 0 vmaps that many envs at a time (``lax.map``), which brute force needs to
-    fit in memory at large env counts: its rays x geoms intermediates are huge.
+    fit in memory at large env counts: its rays x geoms intermediates are huge.  ``devices``
+    splits the envs over that many local devices (each steps ``num_envs / devices``).
     """
-    reset = jax.jit(jax.vmap(env.reset))
+    dp = DataParallel(device_mesh(devices, local=True))
+    if num_envs % dp.size:
+        raise DeviceError(f"env count {num_envs} does not split evenly over {dp.size} devices")
+    local = num_envs // dp.size
+    reset = dp.jit(jax.vmap(env.reset), SPLIT, SPLIT)
     key_a, key_r = jax.random.split(jax.random.PRNGKey(seed))
     state = reset(jax.random.split(key_r, num_envs))
 
     def body(s, k):
-        a = jax.random.uniform(k, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
-        if chunk and chunk < num_envs:
-            if num_envs % chunk:
-                raise ValueError(f"--bruteforce-chunk {chunk} must divide the env count {num_envs}")
-            n = num_envs // chunk
+        # the one-device draw, cut per device (cheap next to a step)
+        a = dp.own(jax.random.uniform(k, (num_envs, env.action_size), minval=-1.0, maxval=1.0))
+        if chunk and chunk < local:
+            if local % chunk:
+                raise ValueError(f"--bruteforce-chunk {chunk} must divide the env count per device {local}")
+            n = local // chunk
             split = jax.tree_util.tree_map(lambda x: x.reshape((n, chunk) + x.shape[1:]), (s, a))
             s = jax.lax.map(lambda sa: jax.vmap(env.step)(*sa), split)
-            s = jax.tree_util.tree_map(lambda x: x.reshape((num_envs,) + x.shape[2:]), s)
+            s = jax.tree_util.tree_map(lambda x: x.reshape((local,) + x.shape[2:]), s)
         else:
             s = jax.vmap(env.step)(s, a)
-        return s, s.metrics["overflow"].sum()
+        return s, dp.psum(s.metrics["overflow"].sum())
 
-    run = jax.jit(lambda s, k: jax.lax.scan(body, s, jax.random.split(k, scan)))
+    run = dp.jit(lambda s, k: jax.lax.scan(body, s, jax.random.split(k, scan)), (SPLIT, REPLICATED), (SPLIT, REPLICATED))
     t0 = time.perf_counter()
     state, _ = run(state, key_a)
     jax.block_until_ready(state)
@@ -76,9 +89,13 @@ def time_step(env, num_envs: int, scan: int, min_seconds: float, seed: int = 0, 
         if elapsed >= min_seconds or (calls >= 2 and elapsed * (calls + 1) / calls > 4 * min_seconds):
             break
     steps = calls * scan * num_envs
-    return {"num_envs": num_envs, "vmap_chunk": chunk or num_envs, "env_steps_per_s": steps / elapsed, "timed_env_steps": steps,
-            "seconds": elapsed, "first_call_s": compile_s, "culling_overflows": overflow,
-            "compilations": run._cache_size()}
+    out = {"num_envs": num_envs, "vmap_chunk": chunk or num_envs, "env_steps_per_s": steps / elapsed, "timed_env_steps": steps,
+           "seconds": elapsed, "first_call_s": compile_s, "culling_overflows": overflow,
+           "compilations": run._cache_size()}
+    if dp.size > 1:
+        out.update(devices=dp.size, envs_per_device=local, vmap_chunk=chunk or local,
+                   env_steps_per_s_per_device=out["env_steps_per_s"] / dp.size)
+    return out
 
 
 def main(argv=None) -> int:
@@ -92,10 +109,19 @@ def main(argv=None) -> int:
     p.add_argument("--bruteforce-chunk", type=int, default=64,
                    help="brute force vmaps this many envs at a time (memory); 0 = all")
     p.add_argument("--no-bruteforce", action="store_true", help="skip the brute-force comparison")
+    p.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="split the envs over N local devices (default: all); every env count must be a multiple of N")
     p.add_argument("--out", default=str(RESULTS / "bench_env.json"), help="result JSON path")
     args = p.parse_args(argv)
     if args.scan < 1 or args.min_seconds <= 0:
         p.error("--scan must be >= 1 and --min-seconds > 0")
+    try:
+        devices = device_mesh(args.devices, local=True).size
+    except DeviceError as e:
+        p.error(str(e))
+    uneven = [n for n in args.envs + ([] if args.no_bruteforce else args.bruteforce_envs) if n % devices]
+    if uneven:
+        p.error(f"env counts {uneven} do not split evenly over {devices} devices; pass --envs (and --bruteforce-envs) multiples of {devices}")
     dev = jax.devices()[0]
     device = f"{dev.platform}: {dev.device_kind}" + (f" ({platform.processor() or platform.machine()}, "
                                                      f"{jax.local_device_count()} device(s))")
@@ -104,22 +130,26 @@ def main(argv=None) -> int:
     settings = {"scene": args.scene, "rays": cam.num_rays, "ray_grid": [cam.rows, cam.cols],
                 "col_groups": cam.col_groups, "k_per_type": dict(zip(("box", "capsule", "sphere"), env.tables.k)),
                 "obstacle_geoms": int(sum(len(a["pos"]) for a in env._arrays.values())),
-                "substeps": env.config.substeps, "scan": args.scan, "jax": jax.__version__}
+                "substeps": env.config.substeps, "scan": args.scan, "devices": devices, "jax": jax.__version__}
     print(f"device: {device}\nsettings: {settings}")
     result = {"command": "python -m experiments.bench_env " + " ".join(argv if argv is not None else sys.argv[1:]),
               "device": device, "settings": settings, "culled": [], "bruteforce": []}
     for n in args.envs:
-        r = time_step(env, n, args.scan, args.min_seconds)
+        r = time_step(env, n, args.scan, args.min_seconds, devices=devices)
         result["culled"].append(r)
-        print(f"culled      {n:6d} envs: {r['env_steps_per_s']:12,.0f} env-steps/s  (overflows {r['culling_overflows']:.0f})", flush=True)
+        per = f", {r['env_steps_per_s_per_device']:,.0f} per device" if devices > 1 else ""
+        print(f"culled      {n:6d} envs: {r['env_steps_per_s']:12,.0f} env-steps/s{per}  (overflows {r['culling_overflows']:.0f})", flush=True)
     if not args.no_bruteforce:
         bf = make_env(args.scene, depth_mode="bruteforce")
         for n in args.bruteforce_envs:
-            r = time_step(bf, n, 1, args.min_seconds, chunk=args.bruteforce_chunk)
+            r = time_step(bf, n, 1, args.min_seconds, chunk=args.bruteforce_chunk, devices=devices)
             result["bruteforce"].append(r)
-            print(f"brute force {n:6d} envs: {r['env_steps_per_s']:12,.0f} env-steps/s", flush=True)
+            per = f", {r['env_steps_per_s_per_device']:,.0f} per device" if devices > 1 else ""
+            print(f"brute force {n:6d} envs: {r['env_steps_per_s']:12,.0f} env-steps/s{per}", flush=True)
     best = max(result["culled"], key=lambda r: r["env_steps_per_s"])
     result["best_culled"] = {"num_envs": best["num_envs"], "env_steps_per_s": best["env_steps_per_s"]}
+    if devices > 1:
+        result["best_culled"]["env_steps_per_s_per_device"] = best["env_steps_per_s_per_device"]
     if result["bruteforce"]:
         bf_by_n = {r["num_envs"]: r["env_steps_per_s"] for r in result["bruteforce"]}
         result["speedup_same_envs"] = {str(r["num_envs"]): r["env_steps_per_s"] / bf_by_n[r["num_envs"]]

@@ -66,8 +66,13 @@ def load_policy_fn(policy: str, checkpoint: str | None):
 
 
 def evaluate(scene: str, episodes: int, seed: int, scene_seed: int | None, policy: str,
-             checkpoint: str | None, out_dir: Path, quiet: bool = False, plot: bool = True) -> dict:
-    """Run the episodes, write table/recording/figure under ``out_dir``; returns the row."""
+             checkpoint: str | None, out_dir: Path, quiet: bool = False, plot: bool = True,
+             devices: int | None = 1) -> dict:
+    """Run the episodes, write table/recording/figure under ``out_dir``; returns the row.
+
+    ``devices``: split the episodes over this many local devices (``None``: all); episode
+    ``k`` keeps its index and results, whatever the count.
+    """
     import jax
     from tqdm import tqdm
 
@@ -83,7 +88,7 @@ def evaluate(scene: str, episodes: int, seed: int, scene_seed: int | None, polic
         bar.update(done - bar.n)
 
     t0 = time.perf_counter()
-    rec = run_episodes(env, jitted, episodes, seed=seed, record=True, progress=progress)
+    rec = run_episodes(env, jitted, episodes, seed=seed, record=True, progress=progress, devices=devices)
     seconds = time.perf_counter() - t0
     bar.close()
     counts = outcome_counts(rec["outcome"])
@@ -170,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default="sac", choices=("sac", "straight"), help="the SAC policy or the fly-straight baseline")
     p.add_argument("--out", default=None, help="output folder (default runs/eval/<scene>)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--devices", type=_positive, default=None, metavar="N",
+                   help="split the episodes over N local devices (default: all; same results on any N)")
     return p
 
 
@@ -178,6 +185,12 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else Path("runs") / "eval" / (
         args.scene if args.scene_seed is None else f"{args.scene}_seed{args.scene_seed}")
     try:
+        from xuav_jax.parallel import DeviceError, device_mesh
+
+        try:
+            device_mesh(args.devices, local=True)
+        except DeviceError as e:
+            raise UsageError(str(e)) from None
         if args.checkpoint and not Path(args.checkpoint).exists():
             raise UsageError(f"checkpoint {args.checkpoint} does not exist")
         try:
@@ -185,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as e:
             raise UsageError(f"cannot write to {out}: {e.strerror}") from None
         row = evaluate(args.scene, args.episodes, args.seed, args.scene_seed, args.policy, args.checkpoint, out,
-                       quiet=args.quiet)
+                       quiet=args.quiet, devices=args.devices)
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -4,12 +4,18 @@
     python -m xuav_jax.train --env toy --num-envs 8   # any config field can be overridden
     python -m xuav_jax.train --name NAME --resume     # continue a killed run
     python -m xuav_jax.train --help                   # every field, with its cpu/gpu preset value
+    python -m xuav_jax.train --devices 2              # data-parallel over 2 devices (default: all)
+
+Several hosts: start one process per host with ``--coordinator-address HOST:PORT
+--num-processes P --process-id I`` (or ``JAX_COORDINATOR_ADDRESS``, ``JAX_NUM_PROCESSES``,
+``JAX_PROCESS_ID``); training then spans every host's devices and only process 0 writes files.
 
 ``runs/<name>/`` gets: ``checkpoint.msgpack`` (atomic, periodic and final), ``config.json``,
 ``progress.csv`` and TensorBoard event files (one row/point per jitted call),
 ``policy.msgpack`` + ``policy.json`` (the exported policy), ``success_vs_time.png`` and
 ``result.json`` (curve, ``final_success_rate`` from a deterministic evaluation, wall clock,
-env steps, device, command).
+env steps, device, command).  Only process 0 writes; the global env count and batch are the
+config's, split over the devices (see ``xuav_jax.sac.training``).
 
 Exit status: 0 done, 2 bad input (one line on stderr), 1 a non-finite loss or parameter
 stopped the run (the last good checkpoint is kept), 130 interrupted.
@@ -18,6 +24,7 @@ stopped the run (the last good checkpoint is kept), 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
@@ -73,6 +80,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--runs-dir", default="runs", help="folder holding the run folders (default: runs)")
     run.add_argument("--resume", action="store_true", help="continue run --name from its checkpoint (its config, plus any flags given)")
     run.add_argument("--result-json", default=None, help="also copy result.json to this path")
+    run.add_argument("--devices", type=int, default=None, metavar="N",
+                     help="split envs, replay and batches over N devices (default: all devices of all processes)")
+    dist = p.add_argument_group("several hosts (each process calls jax.distributed.initialize)")
+    dist.add_argument("--coordinator-address", default=None, metavar="HOST:PORT",
+                      help="process 0's address and a free port (default: $JAX_COORDINATOR_ADDRESS)")
+    dist.add_argument("--num-processes", type=int, default=None, metavar="P", help="processes in the run (default: $JAX_NUM_PROCESSES)")
+    dist.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, 0..P-1 (default: $JAX_PROCESS_ID)")
 
     group = p.add_argument_group("config (TrainConfig, SACConfig)")
     cpu, gpu = cfg.PRESETS["cpu"], cfg.PRESETS["gpu"]
@@ -181,7 +195,8 @@ def _evaluate_during(env, trainer, ts, config, env_steps: int, wall_clock: float
     from xuav_jax.sac.training import evaluate_policy
 
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 0xE7A1)
-    out = evaluate_policy(env, policy_apply, trainer.policy_params(ts), config.eval_during_episodes, key)
+    # host copies: the evaluation runs on this process's first device, not across the mesh
+    out = evaluate_policy(env, policy_apply, trainer.policy_params(jax.device_get(ts)), config.eval_during_episodes, key)
     return {"env_steps": env_steps, "wall_clock_s": round(wall_clock, 3), "success_rate": float(out["success_rate"])}
 
 
@@ -199,11 +214,15 @@ def run_training(
     result_json: str | os.PathLike | None = None,
     command: str = "",
     progress: bool = True,
+    mesh=None,
 ) -> dict:
     """Train (or continue) a run in ``run_dir`` and return the result dict.
 
-    Raises ``CheckpointError`` for a bad checkpoint on ``resume`` and ``NonFiniteError`` when a
-    loss or parameter stops being finite (nothing is saved after that point).
+    ``mesh``: the devices to train on (``xuav_jax.parallel.device_mesh``; default one device).
+    With several processes every process runs this; only process 0 writes files, evaluates
+    and reports, and its clock decides when to stop.  Raises ``CheckpointError`` for a bad
+    checkpoint on ``resume`` and ``NonFiniteError`` when a loss or parameter stops being
+    finite (nothing is saved after that point).
     """
     import jax
 
@@ -211,18 +230,20 @@ def run_training(
     from xuav_jax.sac.networks import policy_apply
     from xuav_jax.sac.training import evaluate_policy, make_trainer
 
+    lead = jax.process_index() == 0  # the one process that writes
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if lead:
+        run_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path = run_dir / CHECKPOINT
     csv_path = run_dir / "progress.csv"
     obs_size, action_size = int(env.observation_size), int(env.action_size)
     if resume:  # fail on a wrong checkpoint before compiling anything
         ckpt.read_checkpoint_meta(ckpt_path, obs_size, action_size)
-    trainer = make_trainer(env, config)
+    trainer = make_trainer(env, config, mesh)
     ts = trainer.init(jax.random.PRNGKey(config.seed))
     extra = lambda: {"env": env_name, "wall_clock_s": wall_clock}  # noqa: E731
 
-    if resume:
+    if resume:  # every process reads the checkpoint (a shared folder)
         ts, meta = ckpt.load_checkpoint(ckpt_path, ts, obs_size, action_size)
         wall_clock = float(meta.get("wall_clock_s", 0.0))
         # log rows written after the checkpoint describe progress that was lost; drop them
@@ -230,17 +251,20 @@ def run_training(
     else:
         wall_clock = 0.0
         rows = []
-        ckpt.save_checkpoint(ckpt_path, ts, config, obs_size, action_size, extra())
-    _write_csv(csv_path, rows)
-    (run_dir / "config.json").write_text(json.dumps({"env": env_name, **cfg.to_dict(config)}, indent=2) + "\n")
+        if lead:
+            ckpt.save_checkpoint(ckpt_path, ts, config, obs_size, action_size, extra())
+    if lead:
+        _write_csv(csv_path, rows)
+        (run_dir / "config.json").write_text(json.dumps({"env": env_name, **cfg.to_dict(config)}, indent=2) + "\n")
 
     from tensorboardX import SummaryWriter
 
-    writer = SummaryWriter(str(run_dir))
+    writer = SummaryWriter(str(run_dir)) if lead else None
     ts, env_state, buffer = trainer.reset(ts)
     steps_per_call = config.num_envs * config.iterations_per_call
     env_steps = int(ts.env_steps)
 
+    progress = progress and lead
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
@@ -250,28 +274,39 @@ def run_training(
     t_prev = t_last_ckpt = t_last_log = t_last_eval = t_start
     evals: list[dict] = []  # deterministic evaluations during training (selection seeds)
     best = None
-    if resume and (run_dir / "evals.json").is_file() and (run_dir / "best_policy.json").is_file():
+    if lead and resume and (run_dir / "evals.json").is_file() and (run_dir / "best_policy.json").is_file():
         evals = [p for p in json.loads((run_dir / "evals.json").read_text()) if p["env_steps"] <= env_steps]
         params, card = ckpt.load_policy_params(run_dir / "best_policy", obs_size, action_size)
         if card.get("env_steps", 0) <= env_steps:
             best = {"env_steps": card["env_steps"], "success_rate": card["selection_success_rate"], "params": params}
     wall0 = wall_clock
+
+    def keep_going() -> bool:
+        out_of_time = config.time_budget_s > 0 and wall_clock >= config.time_budget_s
+        if jax.process_count() > 1:  # every process must make the same number of calls: process 0's clock rules
+            import numpy as np
+            from jax.experimental import multihost_utils
+
+            out_of_time = bool(multihost_utils.broadcast_one_to_all(np.int32(out_of_time)))
+        return env_steps < config.total_env_steps and not out_of_time
+
     try:
-        with csv_path.open("a", newline="") as csv_file:
-            csv_writer = csv.DictWriter(csv_file, fieldnames=CSV_FIELDS)
-            while env_steps < config.total_env_steps and not (
-                    config.time_budget_s > 0 and wall_clock >= config.time_budget_s):
+        with (csv_path.open("a", newline="") if lead else contextlib.nullcontext()) as csv_file:
+            csv_writer = csv.DictWriter(csv_file, fieldnames=CSV_FIELDS) if lead else None
+            while keep_going():
                 ts, env_state, buffer, s = trainer.train_call(ts, env_state, buffer)
                 s = jax.device_get(s)
                 now = time.perf_counter()
-                if not bool(s["finite"]):
-                    last = ckpt.read_checkpoint_meta(ckpt_path)
+                if not bool(s["finite"]):  # the summary is replicated: every process stops here
+                    last = ckpt.read_checkpoint_meta(ckpt_path) if lead else {"env_steps": "?"}
                     raise NonFiniteError(
                         f"non-finite loss or parameter in the call ending at env step {int(ts.env_steps)}; "
                         f"stopped, last good checkpoint {ckpt_path} (env step {last['env_steps']}) is kept"
                     )
                 env_steps = int(ts.env_steps)
                 wall_clock = wall0 + (now - t_start)
+                if not lead:
+                    continue
                 episodes = float(s["episodes"])
                 row = {
                     "iteration": int(ts.iteration),
@@ -315,7 +350,7 @@ def run_training(
                     wall_clock = wall0 + (t_last_eval - t_start)
                     evals.append(point)
                     if best is None or point["success_rate"] >= best["success_rate"]:
-                        best = {**point, "params": jax.device_get(trainer.policy_params(ts))}
+                        best = {**point, "params": jax.device_get(trainer.policy_params(jax.device_get(ts)))}
                         ckpt.export_policy(run_dir / "best_policy", best["params"], config, obs_size, action_size,
                                            {"env": env_name, "env_steps": env_steps, "selection_success_rate": point["success_rate"]})
                     ckpt.atomic_write_bytes(run_dir / "evals.json", (json.dumps(evals, indent=1) + "\n").encode())
@@ -328,10 +363,14 @@ def run_training(
     finally:
         if bar is not None:
             bar.close()
-        writer.close()
+        if writer is not None:
+            writer.close()
 
+    if not lead:
+        return {"env": env_name, "run_dir": str(run_dir), "final_success_rate": None, "env_steps": env_steps,
+                "process_index": jax.process_index()}
     ckpt.save_checkpoint(ckpt_path, ts, config, obs_size, action_size, extra())
-    policy_params = trainer.policy_params(ts)
+    policy_params = trainer.policy_params(jax.device_get(ts))
     if best is not None:  # ship the best evaluated policy, report it on fresh episodes below
         policy_params = jax.device_put(best["params"])
     final = None
@@ -345,7 +384,7 @@ def run_training(
 
     curve = _curve(rows)
     _plot(curve, run_dir / "success_vs_time.png", f"{env_name}: {run_dir.name}", evals)
-    device = jax.devices()[0]
+    device = trainer.mesh.devices.flat[0]
     result = {
         "env": env_name,
         "run_dir": str(run_dir),
@@ -357,6 +396,8 @@ def run_training(
         "iterations": int(ts.iteration),
         "updates": int(ts.updates),
         "device": f"{device.platform}: {device.device_kind}",
+        "devices": trainer.mesh.size,
+        "processes": jax.process_count(),
         "command": command,
         "config": cfg.to_dict(config),
         "curve": curve,
@@ -370,8 +411,11 @@ def run_training(
     return result
 
 
-def _resolve(args) -> tuple[cfg.TrainConfig, str, Path, bool]:
-    """Config, env name, run folder and resume flag from parsed args (raises ``UsageError``)."""
+def _resolve(args, lead: bool = True) -> tuple[cfg.TrainConfig, str, Path, bool]:
+    """Config, env name, run folder and resume flag from parsed args (raises ``UsageError``).
+
+    ``lead``: this is the process that writes the run folder (the others do not check it).
+    """
     overrides = {name: getattr(args, name) for name, _, _ in cfg.flat_fields() if hasattr(args, name)}
     for name in ("actor_hidden", "critic_hidden"):
         if name in overrides:
@@ -401,7 +445,7 @@ def _resolve(args) -> tuple[cfg.TrainConfig, str, Path, bool]:
             raise UsageError(str(e)) from None
         env_name = args.env or "suburban"
         run_dir = runs_dir / (args.name or f"{env_name}-{time.strftime('%Y%m%d-%H%M%S')}")
-        if (run_dir / CHECKPOINT).exists():
+        if lead and (run_dir / CHECKPOINT).exists():
             raise UsageError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --name")
     try:
         config = cfg.replace_flat(base, **overrides)
@@ -411,22 +455,45 @@ def _resolve(args) -> tuple[cfg.TrainConfig, str, Path, bool]:
     return config, env_name, run_dir, args.resume
 
 
+def _devices(args):
+    """Start ``jax.distributed`` if asked, then the mesh of ``--devices`` (raises ``UsageError``)."""
+    from xuav_jax.parallel import DeviceError, device_mesh, initialize_distributed
+
+    try:
+        initialize_distributed(args.coordinator_address, args.num_processes, args.process_id)
+        return device_mesh(args.devices)
+    except DeviceError as e:
+        raise UsageError(str(e)) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
+    from xuav_jax.parallel import DeviceError
     from xuav_jax.sac.checkpoint import CheckpointError
+    from xuav_jax.sac.training import check_split
 
     argv = sys.argv[1:] if argv is None else argv
     run_dir = None
     try:
         args = build_parser().parse_args(argv)
-        config, env_name, run_dir, resume = _resolve(args)
-        _check_writable(run_dir)
+        mesh = _devices(args)
+        import jax
+
+        lead = jax.process_index() == 0
+        config, env_name, run_dir, resume = _resolve(args, lead)
+        try:
+            check_split(config, mesh.size)
+        except DeviceError as e:
+            raise UsageError(f"{e} (--devices {mesh.size})") from None
+        if lead:
+            _check_writable(run_dir)
         if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
             raise UsageError(f"--result-json {args.result_json}: its folder does not exist")
         env = make_environment(env_name)
         command = shlex.join(["python", "-m", "xuav_jax.train", *argv])
         result = run_training(
-            env, config, run_dir, env_name=env_name, resume=resume, result_json=args.result_json, command=command
+            env, config, run_dir, env_name=env_name, resume=resume, result_json=args.result_json, command=command,
+            mesh=mesh,
         )
     except (UsageError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -438,6 +505,8 @@ def main(argv: list[str] | None = None) -> int:
         hint = f"; continue with --name {run_dir.name} --resume" if run_dir is not None else ""
         print(f"\ninterrupted{hint}", file=sys.stderr)
         return 130
+    if not lead:
+        return 0
     rate = result["final_success_rate"]
     rate_text = "n/a" if rate is None else f"{rate:.2%}"
     print(

@@ -112,6 +112,8 @@ def load_checkpoint(path, template, obs_size: int | None = None, action_size: in
 
     Checks obs/action sizes against the environment's, and every array's shape and dtype
     against ``template``'s (a checkpoint of a different network raises, not a silent mess).
+    The restored arrays are placed like ``template``'s (replicated over the trainer's devices),
+    so they hit the same compiled training call.
     """
     path = Path(path)
     meta = read_checkpoint_meta(path, obs_size, action_size)
@@ -129,7 +131,9 @@ def load_checkpoint(path, template, obs_size: int | None = None, action_size: in
                 f"checkpoint {path} does not match this configuration: {name} is "
                 f"{np.asarray(g).dtype}{list(np.shape(g))}, expected {np.asarray(w).dtype}{list(np.shape(w))}"
             )
-    return jax.device_put(restored), meta
+    placement = [t.sharding if isinstance(t, jax.Array) else None for t in jax.tree.leaves(template)]
+    leaves = [jax.device_put(x, p) for x, p in zip(got, placement)]
+    return jax.tree.unflatten(jax.tree.structure(restored), leaves), meta
 
 
 # --- the exported policy ---------------------------------------------------------------------

@@ -71,13 +71,15 @@ PRESETS: dict[str, TrainConfig] = {
         checkpoint_every_s=120.0,
         replay_capacity=1_000_000,
     ),
-    # One H100: updates, not envs, dominate, so many envs and big batches per update.
+    # One H100: updates, not envs, dominate, so many envs and big batches per update.  On D GPUs
+    # (--devices) the same global envs and batch are split D ways; the capacity 2^21 is a
+    # multiple of num_envs, which a replay split over several devices needs.
     "gpu": TrainConfig(
         num_envs=1024,
         total_env_steps=20_000_000,
         updates_per_iteration=8,
         iterations_per_call=20,
-        replay_capacity=2_000_000,
+        replay_capacity=2_097_152,
         learning_starts=100_000,
         checkpoint_every_s=600.0,
         sac=SACConfig(batch_size=4096),

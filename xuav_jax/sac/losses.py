@@ -32,10 +32,10 @@ class SACLosses(NamedTuple):
 def make_losses(networks: SACNetworks, *, gamma: float, reward_scale: float, target_entropy: float) -> SACLosses:
     """The three SAC losses for these networks."""
 
-    def critic_loss(critic_params, actor_params, target_critic_params, alpha, batch: Transition, key):
-        """Soft Bellman residual; returns ``(loss, q_mean)``."""
+    def critic_loss(critic_params, actor_params, target_critic_params, alpha, batch: Transition, key, eps=None):
+        """Soft Bellman residual; returns ``(loss, q_mean)``.  ``eps`` (B, A): the draw for a' instead of ``key``'s."""
         mean, log_std = networks.actor.apply(actor_params, batch.next_obs)
-        next_action, next_log_prob = sample_tanh_gaussian(mean, log_std, key)
+        next_action, next_log_prob = sample_tanh_gaussian(mean, log_std, key, eps)
         next_q = jnp.min(networks.critic.apply(target_critic_params, batch.next_obs, next_action), axis=-1)
         soft_value = next_q - alpha * next_log_prob
         target = reward_scale * batch.reward + gamma * (1.0 - batch.terminal) * soft_value
@@ -44,10 +44,10 @@ def make_losses(networks: SACNetworks, *, gamma: float, reward_scale: float, tar
         loss = 0.5 * jnp.mean(jnp.square(q - target[:, None]))
         return loss, jnp.mean(q)
 
-    def actor_loss(actor_params, critic_params, alpha, obs, key):
+    def actor_loss(actor_params, critic_params, alpha, obs, key, eps=None):
         """Policy KL objective; returns ``(loss, log_prob (B,))`` (log_prob feeds the alpha loss)."""
         mean, log_std = networks.actor.apply(actor_params, obs)
-        action, log_prob = sample_tanh_gaussian(mean, log_std, key)
+        action, log_prob = sample_tanh_gaussian(mean, log_std, key, eps)
         q = jnp.min(networks.critic.apply(critic_params, obs, action), axis=-1)
         return jnp.mean(alpha * log_prob - q), log_prob
 

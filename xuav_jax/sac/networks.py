@@ -99,13 +99,16 @@ def make_networks(action_size: int, config) -> SACNetworks:
     )
 
 
-def sample_tanh_gaussian(mean: jax.Array, log_std: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+def sample_tanh_gaussian(mean: jax.Array, log_std: jax.Array, key: jax.Array | None,
+                         eps: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """Reparameterised sample ``a = tanh(mean + std * eps)`` and its log-density ``(...,)``.
 
-    ``eps = jax.random.normal(key, mean.shape)``.  The tanh change of variables uses
-    ``log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))``, stable for large ``|u|``.
+    ``eps = jax.random.normal(key, mean.shape)`` unless ``eps`` (``mean.shape``) is given:
+    data-parallel training passes each device its rows of one global draw.  The tanh change
+    of variables uses ``log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))``, stable for large ``|u|``.
     """
-    eps = jax.random.normal(key, mean.shape, mean.dtype)
+    if eps is None:
+        eps = jax.random.normal(key, mean.shape, mean.dtype)
     u = mean + jnp.exp(log_std) * eps
     gaussian = -0.5 * jnp.square(eps) - log_std - 0.5 * jnp.log(2.0 * jnp.pi)
     log_det = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
@@ -132,11 +135,20 @@ def running_stats_init(obs_size: int) -> RunningStats:
     )
 
 
-def running_stats_update(stats: RunningStats, obs: jax.Array) -> RunningStats:
-    """Merge a batch ``(n, obs_size)`` into the running statistics."""
+def running_stats_update(stats: RunningStats, obs: jax.Array, axis_name: str | None = None) -> RunningStats:
+    """Merge a batch ``(n, obs_size)`` into the running statistics.
+
+    With ``axis_name`` (inside ``shard_map``), the batch is every device's ``obs`` together
+    (equal ``n`` on each): its moments are averaged over that axis, so all devices agree.
+    """
     n = jnp.asarray(obs.shape[0], jnp.float32)
-    batch_mean = jnp.mean(obs, axis=0)
-    batch_var = jnp.var(obs, axis=0)
+    if axis_name is None:
+        batch_mean = jnp.mean(obs, axis=0)
+        batch_var = jnp.var(obs, axis=0)
+    else:
+        batch_mean = jax.lax.pmean(jnp.mean(obs, axis=0), axis_name)
+        batch_var = jax.lax.pmean(jnp.mean(jnp.square(obs - batch_mean), axis=0), axis_name)
+        n = n * jax.lax.axis_size(axis_name)
     total = stats.count + n
     delta = batch_mean - stats.mean
     mean = stats.mean + delta * (n / total)

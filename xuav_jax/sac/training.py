@@ -1,19 +1,37 @@
-"""The SAC training loop as pure jitted functions (Brax ``sac/train.py`` / PureJaxRL shape).
+"""The SAC training loop as pure jitted functions (Brax ``sac/train.py`` / PureJaxRL shape),
+data-parallel over the devices of a 1-D mesh.
 
-``make_trainer(env, config)`` returns:
+``make_trainer(env, config, mesh=None)`` returns:
 
 * ``init(key) -> TrainingState``: networks, optimiser states, alpha, normaliser, counters, RNG.
 * ``reset(ts) -> (ts, env_state, buffer)``: ``num_envs`` fresh episodes and an empty replay.
-* ``iteration((ts, env_state, buffer), _) -> (carry, metrics)``: ONE training iteration: step
-  every env with the stochastic policy, store the transitions, then ``updates_per_iteration``
-  gradient updates (each samples its own batch).  Pure; a ``lax.scan`` body.
+* ``iteration((ts, env_state, buffer), _) -> (carry, metrics)``: ONE training iteration on one
+  device's share: step its envs with the stochastic policy, store the transitions, then
+  ``updates_per_iteration`` gradient updates.  Pure; the ``lax.scan`` body inside ``shard_map``.
 * ``train_call(ts, env_state, buffer) -> (ts, env_state, buffer, summary)``: jitted;
   ``iterations_per_call`` iterations under ``lax.scan``, no host round trip inside, and a
   summary of scalars (episodes finished, successes, mean losses, ``finite``).
 
+Data parallelism (``mesh`` of ``D`` devices, default: one device).  The envs and the replay
+buffer are split over the devices (``num_envs / D`` envs and ``replay_capacity / D`` rows on
+each); the ``TrainingState`` is replicated.  Each update draws ONE global batch of
+``batch_size`` row indices from the shared key, exactly as one device would, and device ``d``
+trains on rows ``[d B / D, (d + 1) B / D)`` of it: every device gathers the sampled rows it
+holds and a ``psum_scatter`` hands each device its slice.  Gradients, losses and the
+observation statistics are averaged with ``lax.pmean``, so the parameters stay identical on
+every device and the run matches the one-device run to float32 round-off (same batches,
+same noise: every random draw is made globally and cut per device).  ``D = 1`` is the same
+per-device code, jitted without ``shard_map`` and with every collective the identity, so it
+compiles to exactly the one-device program (see ``xuav_jax.parallel.DataParallel``).
+
+Replay rows: the logical (one-device) row ``r`` holds env ``r % num_envs`` of ring slot
+``r // num_envs``; outside ``shard_map`` ``buffer.size`` and ``insert_index`` count logical
+rows.  With several devices ``replay_capacity`` must be a multiple of ``num_envs`` so that a
+slot never straddles the ring's end.
+
 ``TrainingState`` is everything a resumed run needs; env states and the replay buffer are not
-in it (they are rebuilt on resume).  Arrays are created strongly typed so the jitted call
-compiles exactly once.
+in it (they are rebuilt on resume).  Arrays are created strongly typed and placed on the mesh
+so the jitted call compiles exactly once.
 """
 
 from __future__ import annotations
@@ -26,7 +44,9 @@ import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
+from jax.sharding import Mesh, NamedSharding
 
+from xuav_jax.parallel import AXIS, REPLICATED, SPLIT, DataParallel, DeviceError, device_mesh
 from xuav_jax.sac.config import TrainConfig
 from xuav_jax.sac.losses import make_losses
 from xuav_jax.sac.networks import (
@@ -38,7 +58,7 @@ from xuav_jax.sac.networks import (
     running_stats_update,
     sample_tanh_gaussian,
 )
-from xuav_jax.sac.replay import ReplayBuffer, Transition, replay_add, replay_init, replay_sample
+from xuav_jax.sac.replay import ReplayBuffer, Transition, replay_add, replay_init
 
 EPISODE_METRICS = ("success", "crash", "out_of_bounds", "time_limit")
 UPDATE_METRICS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q_mean")
@@ -68,6 +88,7 @@ class Trainer(NamedTuple):
     iteration: Callable
     train_call: Callable
     policy_params: Callable
+    mesh: Mesh
 
 
 def tree_all_finite(tree) -> jax.Array:
@@ -82,11 +103,35 @@ def _adam(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
     return optax.adam(lr)
 
 
-def make_trainer(env, config: TrainConfig) -> Trainer:
-    """Build the pure training functions for ``env`` (single-env ``reset``/``step``, vmapped here)."""
+# shard_map specs: the state replicated, env states and replay rows split on their leading axis
+_BUFFER_SPEC = ReplayBuffer(data=SPLIT, insert_index=REPLICATED, size=REPLICATED)
+
+
+def check_split(config: TrainConfig, devices: int) -> None:
+    """``DeviceError`` (one line) unless ``config`` splits evenly over ``devices`` devices."""
+    for name, total in (("num_envs", config.num_envs), ("batch_size", config.sac.batch_size)):
+        if total % devices:
+            raise DeviceError(f"{name} {total} does not split evenly over {devices} devices; choose a multiple of {devices}")
+    if devices > 1 and config.replay_capacity % config.num_envs:
+        raise DeviceError(f"replay_capacity {config.replay_capacity} must be a multiple of num_envs {config.num_envs} "
+                          f"to train on {devices} devices")
+
+
+def make_trainer(env, config: TrainConfig, mesh: Mesh | None = None) -> Trainer:
+    """Build the pure training functions for ``env`` (single-env ``reset``/``step``, vmapped here).
+
+    ``mesh``: a 1-D mesh over axis :data:`xuav_jax.parallel.AXIS` (default: the first device)
+    whose devices share the envs, the replay and each batch; ``DeviceError`` if they do not
+    divide ``num_envs``, ``batch_size`` (and ``replay_capacity`` by ``num_envs``).
+    """
+    mesh = device_mesh(1) if mesh is None else mesh
+    n_dev = mesh.size
+    check_split(config, n_dev)
     sac = config.sac
     obs_size, action_size = int(env.observation_size), int(env.action_size)
-    num_envs = config.num_envs
+    num_envs, batch_size = config.num_envs, sac.batch_size
+    local_envs, local_capacity = num_envs // n_dev, config.replay_capacity // n_dev
+    dp = DataParallel(mesh)
     networks = make_networks(action_size, sac)
     losses = make_losses(
         networks,
@@ -98,9 +143,51 @@ def make_trainer(env, config: TrainConfig) -> Trainer:
     critic_opt = _adam(sac.critic_lr, sac.max_grad_norm)
     alpha_opt = optax.adam(sac.alpha_lr)
     # Updates start once the replay holds this many transitions (again after a resume).
-    min_replay = max(sac.batch_size, min(config.learning_starts, config.replay_capacity))
+    min_replay = max(batch_size, min(config.learning_starts, config.replay_capacity))
+    replicated = NamedSharding(mesh, REPLICATED)
 
-    @jax.jit  # one compilation instead of hundreds of eager op dispatches
+    def per_device_grad(fn, has_aux=False):
+        """``value_and_grad`` of this device's loss (its share of the batch); loss and gradient
+        averaged over the devices (equal shares: the mean of the means is the global-batch
+        mean), the auxiliary output left per device."""
+        vg = jax.value_and_grad(fn, has_aux=has_aux)
+
+        def wrapped(*args):
+            value, grads = vg(*args)
+            value = (dp.pmean(value[0]), value[1]) if has_aux else dp.pmean(value)
+            return value, dp.pmean(grads)
+
+        return wrapped
+
+    def local_view(buffer: ReplayBuffer) -> ReplayBuffer:
+        """Counters of this device's rows (``size`` and ``insert_index`` count logical rows)."""
+        return buffer if n_dev == 1 else buffer.replace(insert_index=buffer.insert_index // n_dev, size=buffer.size // n_dev)
+
+    def logical_view(buffer: ReplayBuffer) -> ReplayBuffer:
+        return buffer if n_dev == 1 else buffer.replace(insert_index=buffer.insert_index * n_dev, size=buffer.size * n_dev)
+
+    def sample_batch(buffer: ReplayBuffer, key: jax.Array) -> Transition:
+        """This device's ``batch_size / D`` rows of one global uniform batch (with replacement).
+
+        The global row indices are ``replay_sample``'s (the same key gives the same batch on
+        any device count); logical row ``r`` lives on device ``(r % num_envs) // local_envs``.
+        """
+        size = buffer.size * n_dev  # logical rows stored, the same on every device
+        rows = jax.random.randint(key, (batch_size,), 0, jnp.maximum(size, 1))
+        if n_dev == 1:
+            return jax.tree.map(lambda store: store[rows], buffer.data)
+        slot, env_index = rows // num_envs, rows % num_envs
+        held = env_index // local_envs == dp.index()
+        local_rows = jnp.where(held, slot * local_envs + env_index % local_envs, 0)
+
+        def pick(store):
+            mask = held.reshape((-1,) + (1,) * (store.ndim - 1))
+            return jnp.where(mask, store[local_rows], jnp.zeros((), store.dtype))
+
+        # every sampled row is held by exactly one device: the sum over devices is that row
+        return jax.tree.map(lambda x: dp.psum_scatter(pick(x)), buffer.data)
+
+    @functools.partial(jax.jit, out_shardings=replicated)  # one compilation instead of eager op dispatches
     def init(key: jax.Array) -> TrainingState:
         k_actor, k_critic, rng = jax.random.split(key, 3)
         obs = jnp.zeros((1, obs_size), jnp.float32)
@@ -124,11 +211,13 @@ def make_trainer(env, config: TrainConfig) -> Trainer:
             rng=rng,
         )
 
-    @jax.jit
-    def reset(ts: TrainingState):
+    def reset_local(ts: TrainingState):
         rng, key = jax.random.split(ts.rng)
-        env_state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
-        return ts.replace(rng=rng), env_state, replay_init(config.replay_capacity, obs_size, action_size)
+        env_state = jax.vmap(env.reset)(dp.own(jax.random.split(key, num_envs)))
+        buffer = logical_view(replay_init(local_capacity, obs_size, action_size))
+        return ts.replace(rng=rng), env_state, buffer
+
+    reset = dp.jit(reset_local, REPLICATED, (REPLICATED, SPLIT, _BUFFER_SPEC))
 
     def obs_norm(ts: TrainingState) -> dict:
         return normalizer_params(ts.obs_stats, sac.normalize_observations, sac.obs_std_min)
@@ -137,30 +226,35 @@ def make_trainer(env, config: TrainConfig) -> Trainer:
         """Params for ``policy_apply``: actor weights plus the normaliser it was trained with."""
         return {"actor": ts.actor_params, **obs_norm(ts)}
 
+    def global_normal(key: jax.Array, rows: int) -> jax.Array:
+        """This device's rows of ``normal(key, (rows, action_size))``, the one-device draw."""
+        return dp.own(jax.random.normal(key, (rows, action_size), jnp.float32))
+
     def sgd_step(ts: TrainingState, key: jax.Array, buffer: ReplayBuffer):
         """One critic, actor and temperature update on a fresh batch, then the Polyak target."""
         k_sample, k_critic, k_actor = jax.random.split(key, 3)
         norm = obs_norm(ts)
-        batch = replay_sample(buffer, k_sample, sac.batch_size)
+        batch = sample_batch(buffer, k_sample)
         batch = batch.replace(
             obs=normalize(batch.obs, norm["obs_mean"], norm["obs_std"]),
             next_obs=normalize(batch.next_obs, norm["obs_mean"], norm["obs_std"]),
         )
         alpha = jnp.exp(ts.log_alpha)
 
-        (critic_loss, q_mean), grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
-            ts.critic_params, ts.actor_params, ts.target_critic_params, alpha, batch, k_critic
+        (critic_loss, q_mean), grads = per_device_grad(losses.critic_loss, has_aux=True)(
+            ts.critic_params, ts.actor_params, ts.target_critic_params, alpha, batch, None,
+            global_normal(k_critic, batch_size),
         )
         updates, critic_opt_state = critic_opt.update(grads, ts.critic_opt_state, ts.critic_params)
         critic_params = optax.apply_updates(ts.critic_params, updates)
 
-        (actor_loss, log_prob), grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            ts.actor_params, critic_params, alpha, batch.obs, k_actor
+        (actor_loss, log_prob), grads = per_device_grad(losses.actor_loss, has_aux=True)(
+            ts.actor_params, critic_params, alpha, batch.obs, None, global_normal(k_actor, batch_size)
         )
         updates, actor_opt_state = actor_opt.update(grads, ts.actor_opt_state, ts.actor_params)
         actor_params = optax.apply_updates(ts.actor_params, updates)
 
-        alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(ts.log_alpha, log_prob)
+        alpha_loss, grad = per_device_grad(losses.alpha_loss)(ts.log_alpha, log_prob)
         updates, alpha_opt_state = alpha_opt.update(grad, ts.alpha_opt_state, ts.log_alpha)
         log_alpha = optax.apply_updates(ts.log_alpha, updates)
 
@@ -180,22 +274,23 @@ def make_trainer(env, config: TrainConfig) -> Trainer:
             "actor_loss": actor_loss,
             "alpha_loss": alpha_loss,
             "alpha": alpha,
-            "entropy": -jnp.mean(log_prob),
-            "q_mean": q_mean,
+            "entropy": -dp.pmean(jnp.mean(log_prob)),
+            "q_mean": dp.pmean(q_mean),
         }
         return ts, metrics
 
     def iteration(carry, _unused=None):
-        """Step all envs once, store the transitions, run the gradient updates."""
+        """Step this device's envs once, store the transitions, run the gradient updates."""
         ts, env_state, buffer = carry
+        buffer = local_view(buffer)
         rng, k_act, k_random, k_update = jax.random.split(ts.rng, 4)
-        obs = env_state.obs  # (num_envs, obs_size)
+        obs = env_state.obs  # (num_envs / D, obs_size)
         if sac.normalize_observations:
-            ts = ts.replace(obs_stats=running_stats_update(ts.obs_stats, obs))
+            ts = ts.replace(obs_stats=running_stats_update(ts.obs_stats, obs, AXIS if n_dev > 1 else None))
         norm = obs_norm(ts)
         mean, log_std = networks.actor.apply(ts.actor_params, normalize(obs, norm["obs_mean"], norm["obs_std"]))
-        policy_action, _ = sample_tanh_gaussian(mean, log_std, k_act)
-        random_action = jax.random.uniform(k_random, policy_action.shape, jnp.float32, -1.0, 1.0)
+        policy_action, _ = sample_tanh_gaussian(mean, log_std, None, global_normal(k_act, num_envs))
+        random_action = dp.own(jax.random.uniform(k_random, (num_envs, action_size), jnp.float32, -1.0, 1.0))
         action = jnp.where(ts.env_steps < config.learning_starts, random_action, policy_action)
 
         next_state = jax.vmap(env.step)(env_state, action)
@@ -224,19 +319,17 @@ def make_trainer(env, config: TrainConfig) -> Trainer:
             zero = jnp.zeros((), jnp.float32)
             return ts, {**{k: zero for k in UPDATE_METRICS}, "updated": zero, "finite": jnp.ones((), bool)}
 
-        ts, metrics = jax.lax.cond(buffer.size >= min_replay, updates, no_updates, ts)
+        ts, metrics = jax.lax.cond(buffer.size * n_dev >= min_replay, updates, no_updates, ts)
         ts = ts.replace(iteration=ts.iteration + 1)
 
         m = next_state.metrics
-        metrics["episodes"] = jnp.sum(done)
-        for name in EPISODE_METRICS:
-            metrics[name] = jnp.sum(m[name] * done)
-        metrics["return_sum"] = jnp.sum(m["episode_return"] * done)
-        metrics["length_sum"] = jnp.sum(m["episode_length"] * done)
-        return (ts, next_state, buffer), metrics
+        episode = {"episodes": jnp.sum(done), "return_sum": jnp.sum(m["episode_return"] * done),
+                   "length_sum": jnp.sum(m["episode_length"] * done)}
+        episode.update({name: jnp.sum(m[name] * done) for name in EPISODE_METRICS})
+        metrics.update(dp.psum(episode))
+        return (ts, next_state, logical_view(buffer)), metrics
 
-    @functools.partial(jax.jit, donate_argnums=(0, 1, 2))
-    def train_call(ts: TrainingState, env_state, buffer: ReplayBuffer):
+    def train_call_local(ts: TrainingState, env_state, buffer: ReplayBuffer):
         """``iterations_per_call`` iterations in one ``lax.scan``; returns a scalar summary."""
         (ts, env_state, buffer), m = jax.lax.scan(iteration, (ts, env_state, buffer), None, config.iterations_per_call)
         updated = m["updated"]
@@ -250,7 +343,10 @@ def make_trainer(env, config: TrainConfig) -> Trainer:
         )
         return ts, env_state, buffer, summary
 
-    return Trainer(init=init, reset=reset, iteration=iteration, train_call=train_call, policy_params=policy_params)
+    specs = (REPLICATED, SPLIT, _BUFFER_SPEC)
+    train_call = dp.jit(train_call_local, specs, (*specs, REPLICATED), donate_argnums=(0, 1, 2))
+    return Trainer(init=init, reset=reset, iteration=iteration, train_call=train_call,
+                   policy_params=policy_params, mesh=mesh)
 
 
 # --- evaluation ------------------------------------------------------------------------------
