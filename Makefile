@@ -20,8 +20,10 @@ test: $(STAMP)
 train: $(STAMP)
 	$(BIN)/python -m xuav_jax.train $(ARGS)
 
+# `make bench DEVICES=2`: split the envs over 2 devices; on a CPU, XLA makes that many host devices.
+DEVICES ?=
 bench: $(STAMP)
-	$(BIN)/python -m experiments.bench_env $(ARGS)
+	$(if $(DEVICES),XLA_FLAGS="$$XLA_FLAGS --xla_force_host_platform_device_count=$(DEVICES)" )$(BIN)/python -m experiments.bench_env $(if $(DEVICES),--devices $(DEVICES) )$(ARGS)
 
 scenes: $(STAMP)
 	$(BIN)/python -m xuav_jax.scenes --kind suburban --seed 0 --out assets/mjcf/suburban.xml

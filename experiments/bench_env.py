@@ -29,6 +29,7 @@ from xuav_jax.env import make_env
 from xuav_jax.parallel import REPLICATED, SPLIT, DataParallel, DeviceError, device_mesh
 
 RESULTS = Path(__file__).resolve().parent / "results"
+DEFAULT_ENVS = (1, 64, 256, 1024)
 
 
 def _ints(text: str) -> list[int]:
@@ -101,9 +102,10 @@ def time_step(env, num_envs: int, scan: int, min_seconds: float, seed: int = 0, 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.bench_env", description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", default="suburban", choices=("suburban", "urban"), help="scene to benchmark")
-    p.add_argument("--envs", type=_ints, default=[1, 64, 256, 1024], help="comma-separated env counts (culled)")
-    p.add_argument("--bruteforce-envs", type=_ints, default=[1, 64, 256, 1024],
-                   help="comma-separated env counts for the brute-force step")
+    p.add_argument("--envs", type=_ints, default=None,
+                   help="comma-separated env counts (culled; default 1,64,256,1024, those the devices divide)")
+    p.add_argument("--bruteforce-envs", type=_ints, default=None,
+                   help="comma-separated env counts for the brute-force step (default as --envs)")
     p.add_argument("--scan", type=int, default=10, help="env steps per jitted call")
     p.add_argument("--min-seconds", type=float, default=3.0, help="time each configuration at least this long")
     p.add_argument("--bruteforce-chunk", type=int, default=64,
@@ -118,10 +120,16 @@ def main(argv=None) -> int:
     try:
         devices = device_mesh(args.devices, local=True).size
     except DeviceError as e:
-        p.error(str(e))
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    default = [n for n in DEFAULT_ENVS if n % devices == 0]
+    args.envs = args.envs or default
+    args.bruteforce_envs = args.bruteforce_envs or default
     uneven = [n for n in args.envs + ([] if args.no_bruteforce else args.bruteforce_envs) if n % devices]
     if uneven:
-        p.error(f"env counts {uneven} do not split evenly over {devices} devices; pass --envs (and --bruteforce-envs) multiples of {devices}")
+        print(f"error: env counts {uneven} do not split evenly over {devices} devices; "
+              f"pass --envs (and --bruteforce-envs) multiples of {devices}", file=sys.stderr)
+        return 2
     dev = jax.devices()[0]
     device = f"{dev.platform}: {dev.device_kind}" + (f" ({platform.processor() or platform.machine()}, "
                                                      f"{jax.local_device_count()} device(s))")
