@@ -1,10 +1,10 @@
-"""Data parallelism over devices and hosts: one 1-D device mesh, even splits, multi-host start.
+"""Data parallelism over devices and hosts: a 1-D device mesh, per-device programs, multi-host start.
 
 Training, evaluation and the env benchmark split their parallel envs (and training its replay
 buffer and every gradient batch) over the devices of a 1-D :class:`jax.sharding.Mesh` whose
 one axis is :data:`AXIS`; per-device code runs under ``jax.shard_map`` and combines results
-with ``lax.psum``/``lax.pmean`` over that axis.  One device is the same code with a mesh of
-one device.
+with ``lax.psum``/``lax.pmean`` over that axis.  On one device the same per-device code runs
+under plain ``jit``, every collective the identity (:class:`DataParallel`).
 
 Several hosts: every process calls :func:`initialize_distributed` (``jax.distributed``) before
 any other JAX call; ``jax.devices()`` then lists every host's devices and a mesh built from
@@ -47,11 +47,6 @@ def device_mesh(devices: int | None = None, *, local: bool = False) -> Mesh:
     if not local and jax.process_count() > 1 and n != len(available):
         raise DeviceError(f"--devices {n}: a run over {jax.process_count()} processes uses all {len(available)} devices")
     return Mesh(np.asarray(available[:n]), (AXIS,))
-
-
-def shard_leading(tree, mesh: Mesh):
-    """Place every leaf of ``tree`` with its leading axis split over the mesh's devices."""
-    return jax.device_put(tree, NamedSharding(mesh, SPLIT))
 
 
 class DataParallel:
