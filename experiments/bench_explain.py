@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     from xuav_jax.eval import load_policy_fn
     from xuav_jax.explain import explain_window
     from xuav_jax.explain.attribution import make_window_gradients
-    from xuav_jax.explain.visual import Renderer, VisualConfig, plot_visual, segments
+    from xuav_jax.explain.visual import Renderer, VisualConfig, plot_visual, save_png, segments, visual_rgb
     from xuav_jax.rollout import run_episodes
 
     policy_fn, desc = load_policy_fn("sac", args.checkpoint)
@@ -50,6 +50,8 @@ def main(argv=None) -> int:
         windows.append((k, int(rng.integers(0, max(1, length - 5)))))
 
     t_text, t_visual, t_render = [], [], []
+    out_raw = Path("runs") / "bench_explain_visual_raw.png"
+    out_raw.parent.mkdir(exist_ok=True)
     for i, (k, w) in enumerate(windows):
         obs, act = rec["obs"][:, k], rec["action"][:, k]
         t0 = time.perf_counter()
@@ -58,13 +60,13 @@ def main(argv=None) -> int:
         image = renderer(rec["xy"][w, k], rec["yaw"][w, k])
         t2 = time.perf_counter()
         masks = segments(image, sorted({j for v in e.chosen.values() for j in v}), e.values, renderer.cfg)
+        save_png(visual_rgb(image, masks), out_raw)
         t3 = time.perf_counter()
         if i >= 3:
             t_text.append(t1 - t0)
             t_render.append(t2 - t1)
             t_visual.append(t3 - t1)
     out_png = Path("runs") / "bench_explain_visual.png"
-    out_png.parent.mkdir(exist_ok=True)
     tp = time.perf_counter()
     plot_visual(image, masks, out_png, "benchmark")
     t_plot = time.perf_counter() - tp
@@ -76,13 +78,14 @@ def main(argv=None) -> int:
         "attribution_and_text_ms": med(t_text),
         "visual_ms": med(t_visual),
         "visual_render_ms": med(t_render),
-        "visual_png_write_ms": t_plot * 1e3,
+        "visual_includes": "re-render of the depth image, seed pixels, flood fill, colouring and PNG write (Pillow)",
+        "annotated_matplotlib_figure_ms": t_plot * 1e3,
         "image_shape": list(image.shape),
         "targets_ms": {"attribution_and_text": 5.0, "visual": 100.0},
     }
     print(f"attribution + text: {result['attribution_and_text_ms']:.2f} ms (median of {args.repeats})")
-    print(f"visual (render {image.shape[0]}x{image.shape[1]} + seed + flood fill): {result['visual_ms']:.1f} ms; "
-          f"writing the PNG adds {result['visual_png_write_ms']:.0f} ms")
+    print(f"visual (render {image.shape[0]}x{image.shape[1]}, seed, flood fill, colour, PNG): {result['visual_ms']:.1f} ms; "
+          f"the annotated matplotlib figure of the CLI takes {result['annotated_matplotlib_figure_ms']:.0f} ms more")
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0

@@ -1,13 +1,13 @@
 """Are the explanations faithful?  Perturb the chosen features and watch the action move.
 
 ``python -m experiments.faithfulness [--scene suburban] [--episodes 20]`` flies the shipped
-policy, explains every window with a distinguishable action, and for each explained action
-perturbs (a) its top-3 chosen features and (b) three random other features by the same
-amount ``--delta`` (in normalised feature units, against the sign the explanation says pushed
-the action, clipped to the features' range), over the whole window.  A faithful explanation
-moves the action back far more than random features do.  Reports mean |action change| for
-both, their ratio, and how often the chosen features beat the random ones; writes
-``experiments/results/faithfulness.json``.
+policy, explains every non-overlapping window with a distinguishable action, and for each
+explained action perturbs (a) its top-3 chosen features and (b) three random other features
+by the same amount ``--delta`` (feature units; up, or down where up would leave the feature's
+range, e.g. a vacant depth feature can only become an obstacle), over the whole window.  A
+faithful explanation names features the action is more sensitive to than random ones.
+Reports mean |action change| for both, their ratio, and how often the chosen features move
+the action more; writes ``experiments/results/faithfulness.json``.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.faithfulness", description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", default="suburban", choices=("suburban", "urban"), help="scene")
     p.add_argument("--episodes", type=int, default=20, help="episodes flown")
-    p.add_argument("--delta", type=float, default=0.1, help="perturbation size (normalised feature units)")
+    p.add_argument("--delta", type=float, default=0.05, help="perturbation size (feature units)")
     p.add_argument("--checkpoint", default=None, help="policy (default: the shipped one)")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--out", default=str(RESULTS / "faithfulness.json"), help="result JSON path")
@@ -41,7 +41,6 @@ def main(argv=None) -> int:
     from xuav_jax.eval import load_policy_fn
     from xuav_jax.explain import explain_window
     from xuav_jax.explain.attribution import make_window_gradients
-    from xuav_jax.explain.classes import sign_of
     from xuav_jax.rollout import run_episodes
 
     policy_fn, desc = load_policy_fn("sac", args.checkpoint)
@@ -64,7 +63,6 @@ def main(argv=None) -> int:
                 idx = e.chosen[name]
                 if len(idx) < 3:
                     continue
-                s = sign_of(e.classes[name])
                 window = obs[w:w + 5]
                 base = np.asarray(jitted(jnp.asarray(window)))[:, a]
                 others = [i for i in range(features.NUM_FEATURES) if i not in idx]
@@ -72,9 +70,9 @@ def main(argv=None) -> int:
 
                 def moved(which):
                     x = window.copy()
-                    for i in which:  # push each feature against the direction it drove the action
-                        g = np.sign(e.gradients[a, i]) if e.gradients[a, i] != 0 else 1.0
-                        x[:, i] = np.clip(x[:, i] - s * g * args.delta, lo[i], hi[i])
+                    for i in which:
+                        up = x[:, i] + args.delta <= hi[i]
+                        x[:, i] = np.where(up, x[:, i] + args.delta, x[:, i] - args.delta)
                     return float(np.mean(np.abs(np.asarray(jitted(jnp.asarray(x)))[:, a] - base)))
 
                 c, r = moved(idx), moved(rand)

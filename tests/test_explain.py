@@ -130,3 +130,49 @@ def test_feature_value_to_depth_to_pixel_round_trip():
     assert img[i, j] == pytest.approx(d, abs=1e-6)
     assert r0 <= i < r0 + rows // 5 and c0 <= j < c0 + cols // 5
     assert seed_pixel(img, cell, 0.0, VisualConfig()) is None  # vacant: no pixel
+
+
+# ---------------------------------------------------------------- the CLI on a real recording
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    from xuav_jax.eval import evaluate
+
+    out = tmp_path_factory.mktemp("rec")
+    evaluate("suburban", 4, 0, None, "sac", None, out, quiet=True, plot=False)
+    return out / "episodes.npz"
+
+
+def _explain(*args):
+    return subprocess.run([sys.executable, "-m", "xuav_jax.explain", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_cli_explains_a_window_and_writes_its_files(recording, tmp_path):
+    r = _explain("--recording", str(recording), "--episode", "1", "--window", "3", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert any(line.startswith("Velocity Action : ") for line in lines)
+    assert any(line.startswith("Yaw Rate Action : ") for line in lines)
+    payload = json.loads((tmp_path / "explanation.json").read_text())
+    assert payload["window"] == [3, 7] and len(payload["gradients"]["Velocity"]) == 29
+    for name in ("visual.png", "visual_raw.png", "gradients.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("--episode", "9"), "episodes 0..3"),
+    (("--episode", "0", "--window", "100000"), "valid --window is 0.."),
+    (("--window-size", "1"), "--window-size must be an integer >= 2"),
+])
+def test_cli_bad_input_one_line_exit_2(recording, args, needle):
+    r = _explain("--recording", str(recording), "--no-plots", *args)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert len([ln for ln in r.stderr.splitlines() if "error" in ln]) == 1

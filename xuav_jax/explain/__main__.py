@@ -4,8 +4,9 @@ Reads the evaluation recording ``runs/eval/<scene>/episodes.npz`` (``python -m x
 writes it); if there is none it re-runs that evaluation deterministically (same seed, same
 policy, same flights) and says so.  Prints the paper's textual explanation of steps
 ``W .. W + size - 1`` and writes, under ``runs/explain/<scene>/ep<k>_w<W>/``:
-``explanation.json`` (gradients, classes, chosen features, text), ``gradients.png`` (Fig. 5a)
-and ``visual.png`` (the flood-filled obstacles in the re-rendered depth image, IV-B).
+``explanation.json`` (gradients, classes, chosen features, text), ``gradients.png`` (Fig. 5a),
+``visual.png`` (the flood-filled obstacles in the re-rendered depth image with the text, IV-B)
+and ``visual_raw.png`` (the same image alone, the fast path).
 ``--all`` prints every window of the episode with a distinguishable action, as a timeline.
 """
 
@@ -148,7 +149,8 @@ def _run(args) -> int:
     payload = {"scene": args.scene, "episode": k, "recording": str(rec_path), "checkpoint": checkpoint, **e.to_json()}
     if not args.no_plots:
         from xuav_jax.env import make_env
-        from xuav_jax.explain.visual import Renderer, VisualConfig, plot_gradients, plot_visual, segments
+        from xuav_jax.explain.visual import (Renderer, VisualConfig, plot_gradients, plot_visual, save_png, segments,
+                                             visual_rgb)
 
         seed = int(rec.get("scene_seed", -1))
         env = make_env(args.scene, None if seed < 0 else seed)
@@ -156,8 +158,10 @@ def _run(args) -> int:
         image = Renderer(env, cfg)(rec["xy"][w, k], rec["yaw"][w, k])
         chosen_depth = sorted({i for v in e.chosen.values() for i in v})
         masks = segments(image, chosen_depth, e.values, cfg)
-        title = f"episode {k}, steps {w}-{w + ws - 1}: " + " | ".join(e.lines)
-        plot_visual(image, masks, out / "visual.png", title)
+        title = f"{args.scene} episode {k}, steps {w}-{w + ws - 1}: depth image at step {w}"
+        cam = env.config.camera
+        plot_visual(image, masks, out / "visual.png", title, e.lines, fov_deg=(cam.fov_h_deg, cam.fov_v_deg))
+        save_png(visual_rgb(image, masks), out / "visual_raw.png")
         plot_gradients(e.gradients, e.chosen, e.classes, out / "gradients.png", f"episode {k}, steps {w}-{w + ws - 1}")
         payload["highlighted"] = {features.FEATURE_NAMES[i]: int(m.sum()) for i, m in masks.items()}
     (out / "explanation.json").write_text(json.dumps(payload, indent=2) + "\n")

@@ -112,36 +112,47 @@ def segments(image: np.ndarray, chosen: list[int], values: np.ndarray, cfg: Visu
     return out
 
 
-def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: str, depth_range: float = features.DEPTH_RANGE) -> None:
-    """The depth image with the 5x5 grid and the flood-filled obstacles coloured by depth."""
+def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: str, lines: list[str] | None = None,
+                depth_range: float = features.DEPTH_RANGE, fov_deg: tuple[float, float] = (110.0, 70.0)) -> None:
+    """The depth image with the 5x5 grid and the flood-filled obstacles coloured by depth.
+
+    Vacant pixels (nothing within range) are sky blue, other depths grey (darker = nearer),
+    highlighted obstacles in a colormap by depth; pixels are drawn at the camera's angular
+    aspect (``fov_deg`` over the image shape), so the picture has the 110 x 70 deg field.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     h, w = image.shape
-    fig, ax = plt.subplots(figsize=(9, 9 * h / w + 1.2))
-    shown = np.where(np.isfinite(image), image, np.nan)
-    ax.imshow(shown, cmap="gray", vmin=0, vmax=depth_range, interpolation="nearest")
+    aspect = (fov_deg[1] / h) / (fov_deg[0] / w)
+    fig, ax = plt.subplots(figsize=(10, 10 * fov_deg[1] / fov_deg[0] + 1.6))
+    gray = matplotlib.colormaps["gray"].copy()
+    gray.set_bad("#9ecae1")
+    ax.imshow(np.where(np.isfinite(image), image, np.nan), cmap=gray, vmin=0, vmax=depth_range * 1.3,
+              interpolation="nearest", aspect=aspect)
     union = np.zeros_like(image, bool)
     for m in masks.values():
         union |= m
     if union.any():
-        coloured = np.where(union, image, np.nan)
-        im = ax.imshow(coloured, cmap="turbo_r", vmin=0, vmax=depth_range, interpolation="nearest")
+        im = ax.imshow(np.where(union, image, np.nan), cmap="turbo_r", vmin=0, vmax=depth_range,
+                       interpolation="nearest", aspect=aspect)
         fig.colorbar(im, ax=ax, fraction=0.03, pad=0.02, label="depth of highlighted obstacle (m)")
     for k in range(1, features.GRID_COLS):
-        ax.axvline(k * w / features.GRID_COLS - 0.5, color="w", lw=0.8)
+        ax.axvline(k * w / features.GRID_COLS - 0.5, color="k", lw=0.8, ls="--")
     for k in range(1, features.GRID_ROWS):
-        ax.axhline(k * h / features.GRID_ROWS - 0.5, color="w", lw=0.8)
+        ax.axhline(k * h / features.GRID_ROWS - 0.5, color="k", lw=0.8, ls="--")
     for i in masks:
         r, c = features.depth_cell(i)
-        ax.text((c - 0.5) * w / 5, (r - 0.5) * h / 5, f"({r},{c})", color="w", ha="center", va="center",
-                fontsize=10, weight="bold")
+        ax.text((c - 0.5) * w / 5, (r - 0.5) * h / 5, f"Grid ({r},{c})", color="k", ha="center", va="center",
+                fontsize=10, weight="bold", bbox=dict(facecolor="w", alpha=0.6, lw=0))
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
+    ax.set_title(title, fontsize=10)
+    if lines:
+        fig.text(0.02, 0.02, "\n".join(lines), fontsize=9, family="monospace", va="bottom")
+    fig.tight_layout(rect=(0, 0.08 if lines else 0, 1, 1))
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
@@ -168,3 +179,36 @@ def plot_gradients(grads: np.ndarray, chosen: dict[str, list[int]], classes: dic
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: float = features.DEPTH_RANGE) -> np.ndarray:
+    """The visual explanation as an RGB array (H, W, 3) uint8, without a figure (fast path).
+
+    Same encoding as :func:`plot_visual`: vacant sky blue, depth in grey (darker = nearer),
+    highlighted obstacles coloured by depth (turbo), the 5x5 grid in black.
+    """
+    import matplotlib
+
+    h, w = image.shape
+    finite = np.isfinite(image)
+    g = np.clip(np.where(finite, image, 0.0) / (depth_range * 1.3), 0.0, 1.0)
+    rgb = np.repeat(g[..., None], 3, axis=2)
+    rgb[~finite] = (0.62, 0.79, 0.88)
+    union = np.zeros_like(finite)
+    for m in masks.values():
+        union |= m
+    if union.any():
+        colours = matplotlib.colormaps["turbo_r"](np.clip(image[union] / depth_range, 0.0, 1.0))[:, :3]
+        rgb[union] = colours
+    for k in range(1, features.GRID_COLS):
+        rgb[:, k * w // features.GRID_COLS] = 0.0
+    for k in range(1, features.GRID_ROWS):
+        rgb[k * h // features.GRID_ROWS, :] = 0.0
+    return (rgb * 255).astype(np.uint8)
+
+
+def save_png(rgb: np.ndarray, path, scale: int = 4) -> None:
+    """Write an RGB array as PNG, each pixel ``scale`` x ``scale`` (nearest), with Pillow."""
+    from PIL import Image
+
+    Image.fromarray(rgb).resize((rgb.shape[1] * scale, rgb.shape[0] * scale), Image.NEAREST).save(path)
