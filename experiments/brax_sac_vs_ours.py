@@ -30,7 +30,23 @@ BRAX_TUNED = dict(  # mujoco_playground/config/dm_control_suite_params.py: brax_
 )
 
 
+def _jax_compat() -> None:
+    """brax 0.14.2's SAC calls ``jax.device_put_replicated``, which jax >= 0.10 removed.
+
+    Its pmap then only needs an array with a leading device axis, so stack copies.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    try:
+        jax.device_put_replicated  # noqa: B018
+    except AttributeError:
+        jax.device_put_replicated = lambda x, devices: jax.tree_util.tree_map(  # type: ignore[attr-defined]
+            lambda a: jnp.stack([jnp.asarray(a)] * len(devices)), x)
+
+
 def run_brax(env, num_timesteps: int, num_evals: int, seed: int = 0):
+    _jax_compat()
     from brax.envs.wrappers.training import VmapWrapper
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as sac
