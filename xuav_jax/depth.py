@@ -56,6 +56,7 @@ from flax import struct
 
 from xuav_jax import features
 from xuav_jax._quiet import mujoco
+from xuav_jax.scenes.layout import FLIGHT_ALTITUDE
 
 BOX, CAPSULE, SPHERE = "box", "capsule", "sphere"
 PRIMITIVE_TYPES = (BOX, CAPSULE, SPHERE)
@@ -279,8 +280,6 @@ def camera_pose(xy: jax.Array, yaw: jax.Array, cfg: CameraConfig):
     """World position (3,) of the camera and the body rotation (3, 3) for heading ``yaw``."""
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     rot = jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=jnp.float32)
-    from xuav_jax.scenes.layout import FLIGHT_ALTITUDE
-
     cam = jnp.stack([xy[0] + cfg.forward_offset * c, xy[1] + cfg.forward_offset * s,
                      jnp.asarray(FLIGHT_ALTITUDE, jnp.float32)])
     return cam, rot
