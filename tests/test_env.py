@@ -103,3 +103,47 @@ def test_unknown_scene_is_a_clear_error(tmp_path):
     bad.write_text("<mujoco><worldbody><geom type='box'/></mujoco>")
     with pytest.raises(SceneError, match="malformed MJCF"):
         make_env(path=str(bad))
+
+
+def test_tiled_layouts_start_goal_bounds_and_depth():
+    """Training on several layouts: episodes start at every tile centre, goals and bounds are
+    relative to it, and the culled caster matches mj_ray inside a tile away from the origin."""
+    from test_depth import _mj_ray_distances
+
+    env = make_env("suburban", layouts=2, heading_table=72, goal_table=360)
+    centres = np.asarray(env.centres)
+    assert centres.shape == (2, 2) and np.allclose(centres[0], 0) and centres[1, 0] > 300
+    keys = jax.random.split(jax.random.PRNGKey(0), 32)
+    s = jax.jit(jax.vmap(env.reset))(keys)
+    origin = np.asarray(s.info["origin"])
+    xy = np.asarray(s.pipeline_state.qpos[:, :2])
+    np.testing.assert_allclose(xy, origin)
+    assert {tuple(o) for o in origin} == {tuple(c) for c in centres}, "both layouts are used"
+    d_goal = np.linalg.norm(np.asarray(s.info["goal"]) - origin, axis=1)
+    np.testing.assert_allclose(d_goal, 120.0, atol=1e-3)
+    fresh = jax.vmap(lambda p, y: env.depth_features(p, y)[0])(s.pipeline_state.qpos[:, :2], s.pipeline_state.qpos[:, 2])
+    np.testing.assert_allclose(np.asarray(s.obs[:, :25]), np.asarray(fresh), atol=1e-5)  # float32 at 360 m
+    # A hovering step in the far tile is inside its own workspace (|x| > 150 m in the world).
+    s = jax.jit(jax.vmap(env.step))(s, jnp.tile(jnp.array([[-1.0, 0.0]], jnp.float32), (32, 1)))
+    assert np.all(np.asarray(s.info["outcome"]) == 0)
+    # Depth in the second tile against MuJoCo's own ray caster.
+    dirs = np.asarray(env.tables.dirs)
+    rng = np.random.default_rng(7)
+    hits = 0
+    far = np.concatenate([a["pos"][a["pos"][:, 0] > 250, :2] for a in env._arrays.values()])
+    for target in far[rng.choice(len(far), 4, replace=False)]:  # 12 m from an obstacle, facing it
+        yaw = rng.uniform(-math.pi, math.pi)
+        p = target - 12.0 * np.array([math.cos(yaw), math.sin(yaw)])
+        ours, overflow = depth.cast(env.tables, jnp.asarray(p, jnp.float32), jnp.float32(yaw), env.config.camera)
+        assert not bool(overflow)
+        ref = _mj_ray_distances(env.scene_model, p, yaw, dirs)
+        in_range = ref * dirs[:, 0] <= env.config.camera.depth_range
+        assert np.all(np.isfinite(np.asarray(ours)[in_range])), "missed obstacle"
+        np.testing.assert_allclose(np.asarray(ours)[in_range], ref[in_range], atol=1e-3)
+        hits += int(in_range.sum())
+    assert hits > 50
+
+
+def test_layouts_must_be_positive():
+    with pytest.raises(SceneError, match="layouts"):
+        make_env("suburban", layouts=0)

@@ -221,20 +221,27 @@ def _sdf_np(kind, local, size):
 
 
 def build_tables(model, cfg: CameraConfig = CameraConfig(), workspace_half: float = 150.0,
-                 sample_poses: int = 20000, seed: int = 0) -> SceneTables:
-    """Culling grid and primitive tables for a MuJoCo scene model (host side, once)."""
+                 sample_poses: int = 20000, seed: int = 0, centres=None) -> SceneTables:
+    """Culling grid and primitive tables for a MuJoCo scene model (host side, once).
+
+    ``centres`` (T, 2): the workspace centres of a tiled scene (default: one at the origin);
+    the square grid covers every workspace, and K is sized from poses sampled in all of them.
+    """
     arrays = obstacle_arrays(model)
+    centres = np.zeros((1, 2)) if centres is None else np.asarray(centres, np.float64).reshape(-1, 2)
     margin = 2.0 * cfg.grid_cell  # the grid extends past the workspace for out-of-bounds poses
-    lo = -workspace_half - margin
-    n = int(math.ceil(2 * (workspace_half + margin) / cfg.grid_cell))
+    lo_xy = centres.min(axis=0) - workspace_half - margin
+    span = float((centres.max(axis=0) - centres.min(axis=0)).max()) + 2 * (workspace_half + margin)
+    n = int(math.ceil(span / cfg.grid_cell))
     reach = max(cfg.horizontal_reach, 10.0) + cfg.forward_offset + 1.0
-    cx0 = lo + np.arange(n) * cfg.grid_cell
+    cx0 = lo_xy[0] + np.arange(n) * cfg.grid_cell
+    cy0 = lo_xy[1] + np.arange(n) * cfg.grid_cell
     tables = {}
     for kind, a in arrays.items():
         lists = []
         for i in range(n):
             for j in range(n):
-                x0, y0 = cx0[i], cx0[j]
+                x0, y0 = cx0[i], cy0[j]
                 dx = np.maximum(np.maximum(x0 - a["pos"][:, 0], a["pos"][:, 0] - (x0 + cfg.grid_cell)), 0)
                 dy = np.maximum(np.maximum(y0 - a["pos"][:, 1], a["pos"][:, 1] - (y0 + cfg.grid_cell)), 0)
                 near = np.hypot(dx, dy) <= reach + a["radius"]
@@ -256,7 +263,7 @@ def build_tables(model, cfg: CameraConfig = CameraConfig(), workspace_half: floa
     draft = SceneTables(
         **tables,
         dirs=jnp.asarray(ray_directions(cfg), jnp.float32),
-        grid_origin=jnp.asarray([lo, lo], jnp.float32),
+        grid_origin=jnp.asarray(lo_xy, jnp.float32),
         grid_cell=float(cfg.grid_cell),
         grid_n=n,
         k=tuple(int(tables[t].cells.shape[1]) for t in PRIMITIVE_TYPES),
@@ -264,6 +271,7 @@ def build_tables(model, cfg: CameraConfig = CameraConfig(), workspace_half: floa
     # Size K from the most geoms that ever pass the view test over sampled poses.
     rng = np.random.default_rng(seed)
     xy = rng.uniform(-workspace_half, workspace_half, (sample_poses, 2))
+    xy += centres[rng.integers(0, len(centres), sample_poses)] if len(centres) > 1 else 0.0
     yaw = rng.uniform(-np.pi, np.pi, sample_poses)
     counts = jax.jit(jax.vmap(lambda p, y: visible_counts(draft, p, y, cfg)))(
         jnp.asarray(xy, jnp.float32), jnp.asarray(yaw, jnp.float32))

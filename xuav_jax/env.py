@@ -40,7 +40,7 @@ from brax.envs.base import Env, State
 
 from xuav_jax import depth, features, reward
 from xuav_jax._quiet import mjx, mujoco
-from xuav_jax.scenes import SCENE_KINDS, scene_xml
+from xuav_jax.scenes import SCENE_KINDS, scene_xml, tiled_scene_xml
 from xuav_jax.scenes.layout import FLIGHT_ALTITUDE, GOAL_CLEARANCE, WORKSPACE_HALF
 from xuav_jax.scenes.mjcf import (MAX_ACCEL, MAX_YAW_ACCEL, TIMESTEP, UAV_IZZ, UAV_MASS, VEL_TIME_CONSTANT,
                                   YAW_TIME_CONSTANT, uav_only_xml)
@@ -126,12 +126,16 @@ def wrap_angle(a):
 class NavEnv(Env):
     """UAV point-to-goal navigation with a 29-feature observation (see :mod:`xuav_jax.features`)."""
 
-    def __init__(self, model, config: EnvConfig = EnvConfig(), scene_name: str = "scene"):
+    def __init__(self, model, config: EnvConfig = EnvConfig(), scene_name: str = "scene", centres=None):
         self.config = config
         self.scene_name = scene_name
         self.scene_model = model
         cam = config.camera
-        self.tables = depth.build_tables(model, cam, WORKSPACE_HALF)
+        # Workspace centres: one at the origin, or one per layout of a tiled scene (each episode
+        # starts at a random one; its goal and bounds are relative to it).
+        centres = np.zeros((1, 2)) if centres is None else np.asarray(centres, np.float64).reshape(-1, 2)
+        self.centres = jnp.asarray(centres, jnp.float32)
+        self.tables = depth.build_tables(model, cam, WORKSPACE_HALF, sample_poses=20000 * len(centres), centres=centres)
         self._arrays = depth.obstacle_arrays(model)
         # Physics: the UAV alone.
         phys = mujoco.MjModel.from_xml_string(uav_only_xml())
@@ -147,23 +151,32 @@ class NavEnv(Env):
             self._uav_body = int(model.body("uav").id)
         elif config.depth_mode != "culled":
             raise ValueError(f"depth_mode must be 'culled' or 'bruteforce', got {config.depth_mode!r}")
-        # Goal bearings whose goal point clears every obstacle by GOAL_CLEARANCE.
+        # Goal bearings whose goal point clears every obstacle by GOAL_CLEARANCE, per workspace
+        # (padded to the longest list; ``goal_counts`` says how many of each row are real).
         bearings = np.arange(config.goal_table) * 2 * np.pi / config.goal_table
-        ok = [
-            depth.surface_distance_np(self._arrays, (config.goal_distance * math.cos(b), config.goal_distance * math.sin(b), FLIGHT_ALTITUDE)) >= GOAL_CLEARANCE
-            for b in bearings
-        ]
-        if not any(ok):
-            raise SceneError("no goal bearing clears the obstacles; the scene is unusable")
-        self.goal_bearings = jnp.asarray(bearings[np.asarray(ok)], jnp.float32)
+        per_tile = []
+        for cx, cy in centres:
+            ok = np.asarray([
+                depth.surface_distance_np(self._arrays, (cx + config.goal_distance * math.cos(b),
+                                                         cy + config.goal_distance * math.sin(b), FLIGHT_ALTITUDE)) >= GOAL_CLEARANCE
+                for b in bearings
+            ])
+            if not ok.any():
+                raise SceneError("no goal bearing clears the obstacles; the scene is unusable")
+            per_tile.append(bearings[ok])
+        width = max(len(b) for b in per_tile)
+        self.goal_table = jnp.asarray([np.pad(b, (0, width - len(b)), mode="edge") for b in per_tile], jnp.float32)
+        self.goal_counts = jnp.asarray([len(b) for b in per_tile], jnp.int32)
+        self.goal_bearings = jnp.asarray(per_tile[0], jnp.float32)  # the first workspace's
         # Start depth grids, one per tabulated heading (the start is always the origin).
         self.start_headings = jnp.asarray(
             np.arange(config.heading_table) * 2 * np.pi / config.heading_table - np.pi, jnp.float32)
-        # Always from the culled caster (it matches mjx.ray to 1e-3 m), in chunks of 64.
-        zero = jnp.zeros((2,), jnp.float32)
-        grid_at = lambda y: depth.depth_grid(  # noqa: E731
-            depth.planar_depth(self.tables, depth.cast(self.tables, zero, y, cam)[0], cam), cam)
-        self.start_depth = jax.jit(lambda ys: jax.lax.map(grid_at, ys, batch_size=64))(self.start_headings)
+        # Always from the culled caster (it matches mjx.ray to 1e-3 m), in chunks of 64;
+        # (T, headings, 25): one table per workspace centre.
+        grid_at = lambda c, y: depth.depth_grid(  # noqa: E731
+            depth.planar_depth(self.tables, depth.cast(self.tables, c, y, cam)[0], cam), cam)
+        table_at = jax.jit(lambda c: jax.lax.map(lambda y: grid_at(c, y), self.start_headings, batch_size=64))
+        self.start_depth = jnp.stack([table_at(c) for c in self.centres])
 
     # ------------------------------------------------------------------ Env interface
     @property
@@ -230,22 +243,28 @@ class NavEnv(Env):
     # ------------------------------------------------------------------ reset / step
     def reset(self, rng: jax.Array) -> State:
         """A new episode: start at the origin, random heading, random goal 120 m away."""
-        rng, k_goal, k_head = jax.random.split(rng, 3)
-        b = self.goal_bearings[jax.random.randint(k_goal, (), 0, self.goal_bearings.shape[0])]
-        goal = self.config.goal_distance * jnp.stack([jnp.cos(b), jnp.sin(b)])
+        if self.centres.shape[0] == 1:  # one workspace: the key stream of a plain scene
+            rng, k_goal, k_head = jax.random.split(rng, 3)
+            tile = jnp.zeros((), jnp.int32)
+        else:
+            rng, k_goal, k_head, k_tile = jax.random.split(rng, 4)
+            tile = jax.random.randint(k_tile, (), 0, self.centres.shape[0])
+        b = self.goal_table[tile, jax.random.randint(k_goal, (), 0, self.goal_counts[tile])]
+        xy = self.centres[tile]
+        goal = xy + self.config.goal_distance * jnp.stack([jnp.cos(b), jnp.sin(b)])
         h = jax.random.randint(k_head, (), 0, self.start_headings.shape[0])
         yaw = self.start_headings[h]
         data = self._data0.replace(
-            qpos=jnp.stack([0.0, 0.0, yaw]).astype(jnp.float32),
+            qpos=jnp.concatenate([xy, yaw[None]]).astype(jnp.float32),
             qvel=jnp.zeros(3, jnp.float32),
             ctrl=jnp.zeros(3, jnp.float32),
         )
-        xy = jnp.zeros(2, jnp.float32)
-        obs = self.observation(self.start_depth[h], xy, yaw, data.qvel, goal)
+        obs = self.observation(self.start_depth[tile, h], xy, yaw, data.qvel, goal)
         zero = jnp.zeros((), jnp.float32)
         info = {
             "rng": rng,
             "goal": goal.astype(jnp.float32),
+            "origin": xy.astype(jnp.float32),
             "d_prev": jnp.asarray(self.config.goal_distance, jnp.float32),
             "steps": jnp.zeros((), jnp.int32),
             "episode_return": zero,
@@ -281,7 +300,7 @@ class NavEnv(Env):
         d_now = jnp.linalg.norm(goal - xy)
         steps = state.info["steps"] + 1
         crash = d_obs < rcfg.d_crash
-        out = jnp.any(jnp.abs(xy) > WORKSPACE_HALF)
+        out = jnp.any(jnp.abs(xy - state.info["origin"]) > WORKSPACE_HALF)
         goal_reached = d_now < cfg.goal_radius
         terminal = crash | out | goal_reached
         timeout = (steps >= cfg.max_steps) & ~terminal
@@ -319,11 +338,32 @@ class NavEnv(Env):
         return stepped.replace(pipeline_state=nxt[0], obs=nxt[1], info=nxt[2])
 
 
-def make_env(scene: str = "suburban", scene_seed: int | None = None, path: str | None = None, **overrides) -> NavEnv:
+EXTRA_LAYOUT_SEED = 1000
+"""generated layouts for training on several (``layouts > 1``) use seeds 1000, 1001, ...,
+clear of the low seeds the evaluation reports as unseen"""
+
+
+def make_env(scene: str = "suburban", scene_seed: int | None = None, path: str | None = None,
+             layouts: int = 1, **overrides) -> NavEnv:
     """The navigation env on a scene (committed, generated from ``scene_seed``, or an MJCF file).
 
-    ``overrides`` replace :class:`EnvConfig` fields, e.g. ``make_env("urban", max_steps=600)``.
+    ``layouts > 1`` tiles that many layouts of kind ``scene`` side by side (the committed or
+    ``scene_seed`` one first, then seeds ``EXTRA_LAYOUT_SEED + i``); every episode starts in a
+    random one.  ``overrides`` replace :class:`EnvConfig` fields, e.g.
+    ``make_env("urban", max_steps=600)``.
     """
+    config = dataclasses.replace(EnvConfig(), **overrides)
+    if layouts > 1:
+        if path is not None:
+            raise SceneError("several layouts need a scene kind, not an MJCF file")
+        if scene not in SCENE_KINDS:
+            raise SceneError(f"unknown scene {scene!r}; valid scenes: {', '.join(SCENE_KINDS)}")
+        seeds = [scene_seed or 0] + [EXTRA_LAYOUT_SEED + i for i in range(layouts - 1)]
+        xml, centres = tiled_scene_xml(scene, seeds)
+        model = mujoco.MjModel.from_xml_string(xml)
+        return NavEnv(model, config, scene_name=f"{scene} x{layouts}", centres=centres)
+    if layouts < 1:
+        raise SceneError(f"layouts must be >= 1, got {layouts}")
     model = load_scene_model(scene, scene_seed, path)
     name = scene if path is None else Path(path).stem
-    return NavEnv(model, dataclasses.replace(EnvConfig(), **overrides), scene_name=name)
+    return NavEnv(model, config, scene_name=name)

@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def make_environment(name: str):
+def make_environment(name: str, layouts: int = 1):
     """The env named on the command line (the navigation env is imported lazily)."""
     if name == "toy":
         from xuav_jax.sac.toy import PointToTarget
@@ -115,7 +115,7 @@ def make_environment(name: str):
         if e.name != "xuav_jax.env":
             raise
         raise UsageError("the navigation environment xuav_jax.env is not available in this checkout; use --env toy") from None
-    return make_env(name)
+    return make_env(name, layouts=layouts)
 
 
 def _check_writable(run_dir: Path) -> None:
@@ -489,7 +489,7 @@ def main(argv: list[str] | None = None) -> int:
             _check_writable(run_dir)
         if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
             raise UsageError(f"--result-json {args.result_json}: its folder does not exist")
-        env = make_environment(env_name)
+        env = make_environment(env_name, config.layouts)
         command = shlex.join(["python", "-m", "xuav_jax.train", *argv])
         result = run_training(
             env, config, run_dir, env_name=env_name, resume=resume, result_json=args.result_json, command=command,

@@ -52,6 +52,7 @@ class TrainConfig:
     iterations_per_call: int = _field(50, "training iterations fused into one jitted lax.scan call (one log point)")
     replay_capacity: int = _field(300_000, "replay ring-buffer capacity in transitions")
     learning_starts: int = _field(5_000, "env steps of uniform-random actions first; updates wait for this many stored transitions")
+    layouts: int = _field(1, "scene layouts trained on, tiled side by side: the committed one plus generated seeds 1000, 1001, ... (each episode starts in a random one)")
     seed: int = _field(0, "random seed (networks, envs, sampling)")
     checkpoint_every_s: float = _field(300.0, "wall-clock seconds between checkpoints (0 = after every call)")
     eval_episodes: int = _field(100, "deterministic-policy evaluation episodes at the end of training")
@@ -152,6 +153,7 @@ def validate(config: TrainConfig) -> None:
         (c.num_envs >= 1, "num_envs must be >= 1"),
         (c.total_env_steps >= 0, "total_env_steps must be >= 0"),
         (c.updates_per_iteration >= 1, "updates_per_iteration must be >= 1"),
+        (c.layouts >= 1, "layouts must be >= 1"),
         (c.iterations_per_call >= 1, "iterations_per_call must be >= 1"),
         (c.replay_capacity >= c.num_envs, "replay_capacity must be >= num_envs"),
         (c.replay_capacity >= s.batch_size, "replay_capacity must be >= batch_size"),

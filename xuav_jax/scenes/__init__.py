@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from xuav_jax.scenes import suburban, urban
-from xuav_jax.scenes.layout import SCENE_KINDS, Layout, Primitive
+from xuav_jax.scenes.layout import SCENE_KINDS, Layout, Primitive, tiled
 from xuav_jax.scenes.mjcf import layout_to_xml
 
 _GENERATORS = {"suburban": suburban.generate, "urban": urban.generate}
@@ -24,4 +24,10 @@ def scene_xml(kind: str, seed: int) -> str:
     return layout_to_xml(generate(kind, seed), command=cmd)
 
 
-__all__ = ["SCENE_KINDS", "Layout", "Primitive", "generate", "scene_xml"]
+def tiled_scene_xml(kind: str, seeds: list[int]):
+    """MJCF text of the layouts of ``seeds`` side by side, and the tile centres (n, 2)."""
+    layout, centres = tiled([generate(kind, s) for s in seeds])
+    return layout_to_xml(layout, command=f"xuav_jax.scenes.tiled_scene_xml({kind!r}, {list(seeds)})"), centres
+
+
+__all__ = ["SCENE_KINDS", "Layout", "Primitive", "generate", "scene_xml", "tiled_scene_xml"]

@@ -114,3 +114,30 @@ def surface_distance(prims: tuple[Primitive, ...], point) -> float:
             d = np.linalg.norm(local) - g.size[0]
         best = min(best, d)
     return float(best)
+
+
+TILE_SPACING = 2 * WORKSPACE_HALF + 60.0
+"""m between the centres of tiled layouts: 60 m of empty ground between two workspaces, more
+than the depth camera's 20 m reach, so no tile's obstacles are seen from another's workspace"""
+
+
+def tile_centres(count: int, spacing: float = TILE_SPACING) -> np.ndarray:
+    """(count, 2) centres of ``count`` tiles on a near-square grid, the first at the origin."""
+    if count < 1:
+        raise ValueError(f"need at least one tile, got {count}")
+    cols = math.ceil(math.sqrt(count))
+    return np.array([((i % cols) * spacing, (i // cols) * spacing) for i in range(count)], np.float64)
+
+
+def tiled(layouts: list[Layout], spacing: float = TILE_SPACING) -> tuple[Layout, np.ndarray]:
+    """Several layouts side by side in one world, and their centres (see :func:`tile_centres`).
+
+    Each layout keeps its own workspace (half-width ``WORKSPACE_HALF`` about its centre); an
+    episode starts at a tile centre and its goal and bounds are relative to it.  The result's
+    seed is the first layout's.
+    """
+    centres = tile_centres(len(layouts), spacing)
+    prims = []
+    for lay, (cx, cy) in zip(layouts, centres):
+        prims += [dataclasses.replace(g, pos=(g.pos[0] + cx, g.pos[1] + cy, g.pos[2])) for g in lay.primitives]
+    return Layout(kind=layouts[0].kind, seed=layouts[0].seed, primitives=tuple(prims)), centres

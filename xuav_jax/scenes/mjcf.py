@@ -110,7 +110,8 @@ def layout_to_xml(layout: Layout, command: str = "") -> str:
             f'    <geom name="{name}" type="{p.kind}" pos="{_f(*p.pos)}" size="{size}" '
             f'quat="{_f(*p.quat)}" material="{p.material}" contype="0" conaffinity="0"/>'
         )
-    half = WORKSPACE_HALF + 50.0
+    reach = max([abs(c) for p in layout.primitives for c in p.pos[:2]], default=0.0)
+    half = max(WORKSPACE_HALF, reach) + 50.0
     lines = [
         f"<!-- xuav_jax {layout.kind} scene, seed {layout.seed}; {len(layout.primitives)} obstacle geoms. -->",
     ]

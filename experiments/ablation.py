@@ -1,0 +1,139 @@
+"""Which of the literature's tricks for parallel off-policy RL help our SAC (issue 3).
+
+``python -m experiments.ablation [--preset cpu] [--budget-s 480] [--variants base,no_layer_norm,...]``
+trains the preset once as it is (``base``) and once per variant that changes one setting:
+LayerNorm in the critics, observation normalisation, batch size, updates per env step.  Every
+run gets the same wall-clock budget, seed and evaluation schedule (deterministic policy on
+fresh episodes every ``--eval-every-s``), then the final 100-episode evaluation of its best
+policy.  Runs are subprocesses of ``python -m xuav_jax.train``; a variant whose
+``result.json`` already exists under ``--runs-dir`` is read, not rerun, so a killed sweep
+continues where it stopped.  Writes ``experiments/results/ablation_<preset>.json`` (each
+run's command, curve, evaluations and final success) and a plot of evaluated success
+against wall clock and against env steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+# name -> (what it tests, extra train flags).  ``base`` is the preset unchanged.
+VARIANTS: dict[str, tuple[str, list[str]]] = {
+    "base": ("the preset as shipped", []),
+    "no_layer_norm": ("critics without LayerNorm", ["--no-critic-layer-norm"]),
+    "no_obs_norm": ("no observation normalisation", ["--no-normalize-observations"]),
+    "batch_x4": ("4x the batch size", ["--batch-size", "x4"]),
+    "utd_half": ("half the updates per env step", ["--updates-per-iteration", "half"]),
+    "utd_double": ("twice the updates per env step", ["--updates-per-iteration", "x2"]),
+}
+
+
+def _flags(name: str, preset) -> list[str]:
+    """The variant's flags with relative values ("x4", "half") resolved against the preset."""
+    base = {"--batch-size": preset.sac.batch_size, "--updates-per-iteration": preset.updates_per_iteration}
+    out, flags = [], VARIANTS[name][1]
+    for i, f in enumerate(flags):
+        prev = flags[i - 1] if i else None
+        if f in ("x2", "x4", "half"):
+            v = base[prev]
+            f = str(max(1, v * 2 if f == "x2" else v * 4 if f == "x4" else v // 2))
+        out.append(f)
+    return out
+
+
+def _plot(runs: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    for r in runs:
+        ev = r["eval_curve"]
+        label = f"{r['variant']} (final {100 * (r['final_success_rate'] or 0):.0f}%)"
+        axes[0].plot([t / 60 for t in ev["wall_clock_s"]], ev["success_rate"], marker="o", label=label)
+        axes[1].plot([s / 1e3 for s in ev["env_steps"]], ev["success_rate"], marker="o", label=label)
+    axes[0].set_xlabel("wall clock (min, compile included)")
+    axes[1].set_xlabel("env steps (thousands)")
+    axes[0].set_ylabel("evaluated success rate")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.set_ylim(0, 1.02)
+    axes[1].legend(fontsize=8, loc="lower right")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.ablation", description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", default="cpu", help="training preset the variants change (cpu, gpu)")
+    p.add_argument("--budget-s", type=float, default=480.0, help="wall-clock training budget of every run")
+    p.add_argument("--eval-every-s", type=float, default=120.0, help="seconds between evaluations in each run")
+    p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, from: {', '.join(VARIANTS)}")
+    p.add_argument("--runs-dir", default="runs/ablation", help="run folders (a finished run is not rerun)")
+    p.add_argument("--seed", type=int, default=0, help="training seed of every run")
+    p.add_argument("--out", default=None, help="result JSON (default experiments/results/ablation_<preset>.json)")
+    args = p.parse_args(argv)
+    names = [v for v in args.variants.split(",") if v]
+    bad = [v for v in names if v not in VARIANTS]
+    if bad or not names:
+        p.error(f"unknown variant(s) {', '.join(bad) or '(none)'}; choose from: {', '.join(VARIANTS)}")
+    if args.budget_s <= 0 or args.eval_every_s <= 0:
+        p.error("--budget-s and --eval-every-s must be > 0")
+    from xuav_jax.sac.config import preset as get_preset
+
+    try:
+        preset = get_preset(args.preset)
+    except ValueError as e:
+        p.error(str(e))
+    out = Path(args.out or RESULTS / f"ablation_{args.preset}.json")
+    runs_dir = Path(args.runs_dir) / args.preset
+    runs = []
+    for name in names:
+        result_path = runs_dir / name / "result.json"
+        cmd = [sys.executable, "-m", "xuav_jax.train", "--preset", args.preset, "--name", name,
+               "--runs-dir", str(runs_dir), "--seed", str(args.seed), "--time-budget-s", str(args.budget_s),
+               "--eval-every-s", str(args.eval_every_s),
+               *_flags(name, preset)]
+        if not result_path.exists():
+            print(f"[{name}] {VARIANTS[name][0]}: {' '.join(cmd[1:])}", flush=True)
+            if (runs_dir / name).exists():  # killed mid-run: start that variant afresh
+                import shutil
+
+                shutil.rmtree(runs_dir / name)
+            t = time.perf_counter()
+            rc = subprocess.call(cmd)
+            if rc != 0:
+                print(f"[{name}] training exited with status {rc}; stopping the sweep", file=sys.stderr)
+                return 1
+            print(f"[{name}] done in {time.perf_counter() - t:.0f} s", flush=True)
+        r = json.loads(result_path.read_text())
+        runs.append({
+            "variant": name, "tests": VARIANTS[name][0],
+            "command": "python " + " ".join(cmd[1:]),
+            "final_success_rate": r["final_success_rate"], "policy_env_steps": r["policy_env_steps"],
+            "env_steps": r["env_steps"], "updates": r["updates"], "wall_clock_s": r["wall_clock_s"],
+            "env_steps_per_s": round(r["env_steps"] / max(r["wall_clock_s"], 1e-9), 1),
+            "best_eval_success": max(r["eval_curve"]["success_rate"], default=None),
+            "eval_curve": r["eval_curve"], "device": r["device"],
+        })
+        print(f"[{name}] final {r['final_success_rate']}, best eval {runs[-1]['best_eval_success']}, "
+              f"{runs[-1]['env_steps_per_s']} env-steps/s", flush=True)
+    result = {"command": "python -m experiments.ablation " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "preset": args.preset, "budget_s": args.budget_s, "seed": args.seed, "runs": runs}
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    _plot(runs, out.with_suffix(".png"), f"ablation on the {args.preset} preset, {args.budget_s:.0f} s each, seed {args.seed}")
+    print(f"wrote {out} and {out.with_suffix('.png')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
