@@ -134,6 +134,7 @@ def test_bad_inputs_exit_2_with_one_line(tmp_path):
     "argv, message",
     [
         (["--num-envs", "0"], "num_envs must be >= 1"),
+        (["--layouts", "0"], "layouts must be >= 1"),
         (["--num-envs", "many"], "invalid int value"),
         (["--learning-rate", "1"], "unrecognized arguments"),
         (["--resume"], "--resume needs --name"),
