@@ -1,13 +1,15 @@
 """Which of the literature's tricks for parallel off-policy RL help our SAC (issue 3).
 
-``python -m experiments.ablation [--preset cpu] [--budget-s 480] [--variants base,no_layer_norm,...]``
+``python -m experiments.ablation [--preset cpu] [--budget-s 480] [--variants base,no_layer_norm,...] [--generalisation suburban:1,urban]``
 trains the preset once as it is (``base``) and once per variant that changes one setting:
-LayerNorm in the critics, observation normalisation, batch size, updates per env step.  Every
+LayerNorm in the critics, observation normalisation, batch size, updates per env step (and
+two that combine the CPU winners, on one layout and on nine).  Every
 run gets the same wall-clock budget, seed and evaluation schedule (deterministic policy on
 fresh episodes every ``--eval-every-s``), then the final 100-episode evaluation of its best
 policy.  Runs are subprocesses of ``python -m xuav_jax.train``; a variant whose
 ``result.json`` already exists under ``--runs-dir`` is read, not rerun, so a killed sweep
-continues where it stopped.  Writes ``experiments/results/ablation_<preset>.json`` (each
+continues where it stopped.  ``--generalisation`` also scores each run's policy on layouts
+it never trained on.  Writes ``experiments/results/ablation_<preset>.json`` (each
 run's command, curve, evaluations and final success) and a plot of evaluated success
 against wall clock and against env steps.
 """
@@ -31,6 +33,10 @@ VARIANTS: dict[str, tuple[str, list[str]]] = {
     "batch_x4": ("4x the batch size", ["--batch-size", "x4"]),
     "utd_half": ("half the updates per env step", ["--updates-per-iteration", "half"]),
     "utd_double": ("twice the updates per env step", ["--updates-per-iteration", "x2"]),
+    "utd_half_no_ln": ("the two CPU winners together: half the updates, no LayerNorm",
+                       ["--updates-per-iteration", "half", "--no-critic-layer-norm"]),
+    "utd_half_no_ln_layouts9": ("the same on 9 suburban layouts (committed + 8 generated)",
+                                ["--updates-per-iteration", "half", "--no-critic-layer-norm", "--layouts", "9"]),
 }
 
 
@@ -45,6 +51,29 @@ def _flags(name: str, preset) -> list[str]:
             f = str(max(1, v * 2 if f == "x2" else v * 4 if f == "x4" else v // 2))
         out.append(f)
     return out
+
+
+def _scene_spec(text: str) -> tuple[str, int | None]:
+    kind, _, seed = text.partition(":")
+    if kind not in ("suburban", "urban") or (seed and not seed.isdigit()):
+        raise ValueError(f"bad --generalisation entry {text!r}: use kind[:seed], kind suburban or urban")
+    return kind, int(seed) if seed else None
+
+
+def _generalisation(run_dir: Path, scenes) -> dict[str, float]:
+    """Success of the run's shipped policy on each layout (100 deterministic episodes, seed 0)."""
+    from xuav_jax.eval import evaluate
+
+    cache = run_dir / "generalisation.json"
+    done = json.loads(cache.read_text()) if cache.exists() else {}
+    for kind, seed in scenes:
+        key = kind if seed is None else f"{kind}:{seed}"
+        if key not in done:
+            row = evaluate(kind, 100, 0, seed, "sac", str(run_dir / "policy.msgpack"),
+                           run_dir / "eval" / key.replace(":", "_"), quiet=True, plot=False)
+            done[key] = row["success_rate"]
+            cache.write_text(json.dumps(done, indent=2) + "\n")
+    return {k: done[k] for k in (s if d is None else f"{s}:{d}" for s, d in scenes)}
 
 
 def _plot(runs: list[dict], path: Path, title: str) -> None:
@@ -81,6 +110,9 @@ def main(argv=None) -> int:
     p.add_argument("--runs-dir", default="runs/ablation", help="run folders (a finished run is not rerun)")
     p.add_argument("--seed", type=int, default=0, help="training seed of every run")
     p.add_argument("--out", default=None, help="result JSON (default experiments/results/ablation_<preset>.json)")
+    p.add_argument("--generalisation", default="", metavar="SCENES",
+                   help="also score each run's policy on these layouts, e.g. 'suburban:1,suburban:2,urban' "
+                        "(kind[:scene seed], 100 episodes each, cached in the run folder)")
     args = p.parse_args(argv)
     names = [v for v in args.variants.split(",") if v]
     bad = [v for v in names if v not in VARIANTS]
@@ -92,6 +124,10 @@ def main(argv=None) -> int:
 
     try:
         preset = get_preset(args.preset)
+    except ValueError as e:
+        p.error(str(e))
+    try:
+        scenes = [_scene_spec(x) for x in args.generalisation.split(",") if x]
     except ValueError as e:
         p.error(str(e))
     out = Path(args.out or RESULTS / f"ablation_{args.preset}.json")
@@ -125,8 +161,12 @@ def main(argv=None) -> int:
             "best_eval_success": max(r["eval_curve"]["success_rate"], default=None),
             "eval_curve": r["eval_curve"], "device": r["device"],
         })
+        if scenes:
+            runs[-1]["generalisation"] = _generalisation(runs_dir / name, scenes)
+        elif (runs_dir / name / "generalisation.json").exists():  # scored by an earlier call
+            runs[-1]["generalisation"] = json.loads((runs_dir / name / "generalisation.json").read_text())
         print(f"[{name}] final {r['final_success_rate']}, best eval {runs[-1]['best_eval_success']}, "
-              f"{runs[-1]['env_steps_per_s']} env-steps/s", flush=True)
+              f"{runs[-1]['env_steps_per_s']} env-steps/s {runs[-1].get('generalisation', '')}", flush=True)
     result = {"command": "python -m experiments.ablation " + " ".join(argv if argv is not None else sys.argv[1:]),
               "preset": args.preset, "budget_s": args.budget_s, "seed": args.seed, "runs": runs}
     out.write_text(json.dumps(result, indent=2) + "\n")

@@ -64,13 +64,19 @@ class TrainConfig:
 PRESETS: dict[str, TrainConfig] = {
     # 2 CPU cores: one update at batch 256 costs ~7 ms, so few envs and few updates per step.
     # `make train` stops after 25 min of training (the issue allows 45 with compilation and the
-    # final evaluation), evaluating every 4 min to ship the best policy.
+    # final evaluation), evaluating every 4 min to ship the best policy.  From the ablation
+    # (experiments/results/ablation_cpu.json): 2 updates per iteration instead of 4 and critics
+    # without LayerNorm each ran more env steps in the same time and scored higher here; nine
+    # suburban layouts instead of one lifted unseen layouts and the urban scene to 98%.
     "cpu": TrainConfig(
         total_env_steps=20_000_000,
         time_budget_s=1500.0,
         eval_every_s=240.0,
         checkpoint_every_s=120.0,
         replay_capacity=1_000_000,
+        updates_per_iteration=2,
+        layouts=9,
+        sac=SACConfig(critic_layer_norm=False),
     ),
     # One H100: updates, not envs, dominate, so many envs and big batches per update.  On D GPUs
     # (--devices) the same global envs and batch are split D ways; the capacity 2^21 is a
