@@ -40,10 +40,20 @@ VARIANTS: dict[str, tuple[str, list[str]]] = {
 }
 
 
-def _flags(name: str, preset) -> list[str]:
-    """The variant's flags with relative values ("x4", "half") resolved against the preset."""
+# What ``base`` is: the preset with these settings.  For the cpu preset they are the settings
+# it had before this sweep changed it (4 updates per iteration, LayerNorm critics, one layout),
+# so that a rerun measures the same comparison.
+BASE_FLAGS: dict[str, list[str]] = {
+    "cpu": ["--updates-per-iteration", "4", "--critic-layer-norm", "--layouts", "1"],
+}
+
+
+def _flags(name: str, preset_name: str, preset) -> list[str]:
+    """``BASE_FLAGS`` then the variant's flags, relative values ("x4", "half") resolved against base."""
+    fixed = BASE_FLAGS.get(preset_name, [])
     base = {"--batch-size": preset.sac.batch_size, "--updates-per-iteration": preset.updates_per_iteration}
-    out, flags = [], VARIANTS[name][1]
+    base.update({f: int(v) for f, v in zip(fixed, fixed[1:]) if f in base})
+    out, flags = list(fixed), VARIANTS[name][1]
     for i, f in enumerate(flags):
         prev = flags[i - 1] if i else None
         if f in ("x2", "x4", "half"):
@@ -138,7 +148,7 @@ def main(argv=None) -> int:
         cmd = [sys.executable, "-m", "xuav_jax.train", "--preset", args.preset, "--name", name,
                "--runs-dir", str(runs_dir), "--seed", str(args.seed), "--time-budget-s", str(args.budget_s),
                "--eval-every-s", str(args.eval_every_s),
-               *_flags(name, preset)]
+               *_flags(name, args.preset, preset)]
         if not result_path.exists():
             print(f"[{name}] {VARIANTS[name][0]}: {' '.join(cmd[1:])}", flush=True)
             if (runs_dir / name).exists():  # killed mid-run: start that variant afresh
@@ -154,7 +164,7 @@ def main(argv=None) -> int:
         r = json.loads(result_path.read_text())
         runs.append({
             "variant": name, "tests": VARIANTS[name][0],
-            "command": "python " + " ".join(cmd[1:]),
+            "command": r["command"], "config": r["config"],  # as run (the preset of that day)
             "final_success_rate": r["final_success_rate"], "policy_env_steps": r["policy_env_steps"],
             "env_steps": r["env_steps"], "updates": r["updates"], "wall_clock_s": r["wall_clock_s"],
             "env_steps_per_s": round(r["env_steps"] / max(r["wall_clock_s"], 1e-9), 1),
