@@ -23,6 +23,7 @@ def main(argv=None) -> int:
     p.add_argument("--run", required=True, help="run folder holding policy.msgpack, policy.json, result.json")
     p.add_argument("--result", default=None, help="copy the run's result.json here (e.g. experiments/results/train_cpu.json)")
     p.add_argument("--make-command", default="make train", help="the command that made the run, for the record")
+    p.add_argument("--git-commit", default=None, help="commit the run was trained at (default: HEAD now)")
     args = p.parse_args(argv)
     run = Path(args.run)
     for name in ("policy.msgpack", "policy.json", "result.json"):
@@ -31,7 +32,7 @@ def main(argv=None) -> int:
             return 2
     result = json.loads((run / "result.json").read_text())
     card = json.loads((run / "policy.json").read_text())
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    commit = args.git_commit or subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
     card.update({
         "trained_by": args.make_command,
         "training_wall_clock_s": result["wall_clock_s"],

@@ -1,0 +1,64 @@
+"""Pick the policy to ship by its success on validation layouts that no table reports.
+
+``python -m experiments.select_policy --candidates runs/a/policy.msgpack,runs/b/policy.msgpack
+[--seeds 4,5,6]`` scores every candidate with the deterministic policy on 100 episodes of each
+suburban layout in ``--seeds`` (never trained on: training uses the committed layout and seeds
+1000+; never reported: the evaluation table uses seeds 1-3 and the urban scene) and names the
+one with the highest mean.  Selecting on the reported layouts would inflate the reported
+numbers; these validation layouts keep the table honest.  Writes
+``experiments/results/policy_selection.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+REPORTED_SEEDS = {1, 2, 3}  # experiments.eval_all's unseen layouts
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.select_policy", description=__doc__.split("\n\n")[0])
+    p.add_argument("--candidates", required=True, help="comma-separated policy files (policy.msgpack)")
+    p.add_argument("--seeds", default="4,5,6", help="comma-separated suburban validation layout seeds")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per layout")
+    p.add_argument("--out", default=str(RESULTS / "policy_selection.json"), help="result JSON path")
+    args = p.parse_args(argv)
+    paths = [c for c in args.candidates.split(",") if c]
+    missing = [c for c in paths if not Path(c).is_file()]
+    if not paths or missing:
+        p.error(f"no such policy file: {', '.join(missing) or '(none given)'}")
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s]
+    except ValueError:
+        p.error(f"--seeds must be comma-separated integers, got {args.seeds!r}")
+    if not seeds or any(s < 0 or s in REPORTED_SEEDS or s >= 1000 for s in seeds):
+        p.error("validation seeds must be non-negative, not 1-3 (reported) and below 1000 (trained on)")
+    if args.episodes < 1:
+        p.error("--episodes must be >= 1")
+    from xuav_jax.eval import evaluate
+
+    scores = []
+    for path in paths:
+        rates = {}
+        for seed in seeds:
+            row = evaluate("suburban", args.episodes, 0, seed, "sac", path, Path("runs") / "select" / f"s{seed}",
+                           quiet=True, plot=False)
+            rates[str(seed)] = row["success_rate"]
+        mean = sum(rates.values()) / len(rates)
+        scores.append({"policy": path, "success_by_seed": rates, "mean": mean})
+        print(f"{path}: {rates} mean {100 * mean:.1f}%", flush=True)
+    best = max(scores, key=lambda s: s["mean"])
+    Path(args.out).write_text(json.dumps({
+        "command": "python -m experiments.select_policy " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "validation": {"scene": "suburban", "seeds": seeds, "episodes": args.episodes, "seed": 0},
+        "candidates": scores, "chosen": best["policy"]}, indent=2) + "\n")
+    print(f"chosen: {best['policy']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
