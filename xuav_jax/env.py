@@ -23,7 +23,8 @@ obstacle surface), leaving the workspace (``|x|`` or ``|y|`` > 150 m) or the tim
 it returns after a terminal step already holds the next episode (a fresh goal and heading),
 ``info['terminal_obs']`` keeps the true final observation.  Resetting is cheap (the start
 is always the origin, so the start depth grid comes from a per-heading table computed
-with the same caster at construction).
+with the same caster at construction).  ``make_env(scene, layouts=N)`` tiles N layouts in one
+world (see :func:`xuav_jax.scenes.layout.tiled`); each episode starts at a random one's centre.
 """
 
 from __future__ import annotations
@@ -168,7 +169,7 @@ class NavEnv(Env):
         self.goal_table = jnp.asarray([np.pad(b, (0, width - len(b)), mode="edge") for b in per_tile], jnp.float32)
         self.goal_counts = jnp.asarray([len(b) for b in per_tile], jnp.int32)
         self.goal_bearings = jnp.asarray(per_tile[0], jnp.float32)  # the first workspace's
-        # Start depth grids, one per tabulated heading (the start is always the origin).
+        # Start depth grids, one per tabulated heading (the start is always a workspace centre).
         self.start_headings = jnp.asarray(
             np.arange(config.heading_table) * 2 * np.pi / config.heading_table - np.pi, jnp.float32)
         # Always from the culled caster (it matches mjx.ray to 1e-3 m), in chunks of 64;
@@ -242,7 +243,8 @@ class NavEnv(Env):
 
     # ------------------------------------------------------------------ reset / step
     def reset(self, rng: jax.Array) -> State:
-        """A new episode: start at the origin, random heading, random goal 120 m away."""
+        """A new episode: start at a workspace centre (the origin, or a random layout's centre
+        when tiled), random heading, random goal 120 m away."""
         if self.centres.shape[0] == 1:  # one workspace: the key stream of a plain scene
             rng, k_goal, k_head = jax.random.split(rng, 3)
             tile = jnp.zeros((), jnp.int32)
