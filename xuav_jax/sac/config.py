@@ -76,7 +76,6 @@ PRESETS: dict[str, TrainConfig] = {
         replay_capacity=1_000_000,
         updates_per_iteration=2,
         layouts=9,
-        eval_during_episodes=300,  # 100 left the best-policy pick at the mercy of noise (+-2.5 points)
         sac=SACConfig(critic_layer_norm=False),
     ),
     # One H100: updates, not envs, dominate, so many envs and big batches per update.  On D GPUs
