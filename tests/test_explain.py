@@ -170,9 +170,22 @@ def test_cli_explains_a_window_and_writes_its_files(recording, tmp_path):
     (("--episode", "9"), "episodes 0..3"),
     (("--episode", "0", "--window", "100000"), "valid --window is 0.."),
     (("--window-size", "1"), "--window-size must be an integer >= 2"),
+    (("--checkpoint", "/nonexistent/p.msgpack"), "does not exist"),
 ])
 def test_cli_bad_input_one_line_exit_2(recording, args, needle):
     r = _explain("--recording", str(recording), "--no-plots", *args)
     assert r.returncode == 2, r.stdout + r.stderr
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len([ln for ln in r.stderr.splitlines() if "error" in ln]) == 1
+
+
+def test_recording_flown_by_other_weights_is_refused(recording, tmp_path):
+    """Explaining flights with weights that did not fly them would explain actions never taken."""
+    with np.load(recording) as z:
+        rec = {k: z[k] for k in z.files}
+    assert len(str(rec["checkpoint_sha256"])) == 64  # eval names the weights it flew
+    rec["checkpoint_sha256"] = np.array("0" * 64)
+    stale = tmp_path / "episodes.npz"
+    np.savez_compressed(stale, **rec)
+    r = _explain("--recording", str(stale), "--episode", "0", "--window", "0", "--no-plots")
+    assert r.returncode == 2 and "was not flown by the weights" in r.stderr and "Traceback" not in r.stderr

@@ -48,6 +48,13 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def policy_digest(path) -> str:
+    """SHA-256 of a policy file's bytes: a recording names the weights that flew it."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def load_policy_fn(policy: str, checkpoint: str | None):
     """``(policy_fn, description)`` for ``--policy sac|straight``."""
     if policy == "straight":
@@ -62,7 +69,8 @@ def load_policy_fn(policy: str, checkpoint: str | None):
         fn, card = load_policy(path, features.NUM_FEATURES, features.NUM_ACTIONS)
     except CheckpointError as e:
         raise UsageError(str(e)) from None
-    return fn, {"policy": "sac", "checkpoint": str(path), "card_env_steps": card.get("env_steps")}
+    return fn, {"policy": "sac", "checkpoint": str(path), "checkpoint_sha256": policy_digest(path),
+                "card_env_steps": card.get("env_steps")}
 
 
 def evaluate(scene: str, episodes: int, seed: int, scene_seed: int | None, policy: str,
@@ -110,6 +118,7 @@ def evaluate(scene: str, episodes: int, seed: int, scene_seed: int | None, polic
         length=rec["length"].astype(np.int32), outcome_names=np.array(OUTCOMES),
         scene=np.array(scene), scene_seed=np.array(-1 if scene_seed is None else scene_seed),
         seed=np.array(seed), policy=np.array(policy), checkpoint=np.array(desc.get("checkpoint", "")),
+        checkpoint_sha256=np.array(desc.get("checkpoint_sha256", "")),
     )
     if plot:
         plot_topview(env.scene_model, rec, out_dir / f"topview{tag}.png", f"{label}: {100 * row['success_rate']:.0f}% success")

@@ -1,8 +1,9 @@
 """``python -m xuav_jax.explain --episode 2 --window 91``: explain a window of a flight.
 
 Reads the evaluation recording ``runs/eval/<scene>/episodes.npz`` (``python -m xuav_jax.eval``
-writes it); if there is none it re-runs that evaluation deterministically (same seed, same
-policy, same flights) and says so.  Prints the paper's textual explanation of steps
+writes it); if there is none, or it was flown by other weights than the policy that explains
+it, it re-runs that evaluation deterministically (same seed, same policy, same flights) and
+says so.  Prints the paper's textual explanation of steps
 ``W .. W + size - 1`` and writes, under ``runs/explain/<scene>/ep<k>_w<W>/``:
 ``explanation.json`` (gradients, classes, chosen features, text), ``gradients.png`` (Fig. 5a),
 ``visual.png`` (the flood-filled obstacles in the re-rendered depth image with the text, IV-B)
@@ -55,20 +56,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def load_recording(args) -> tuple[dict, Path]:
-    path = Path(args.recording) if args.recording else Path("runs") / "eval" / args.scene / "episodes.npz"
-    if not path.exists():
-        if args.recording:
-            raise UsageError(f"recording {path} does not exist")
-        from xuav_jax.eval import UsageError as EvalUsageError
-        from xuav_jax.eval import evaluate
+def _simulate(args, path: Path, checkpoint: str | None) -> None:
+    from xuav_jax.eval import UsageError as EvalUsageError
+    from xuav_jax.eval import evaluate
 
-        print(f"no recording at {path}: re-running the evaluation ({args.episodes} episodes, seed {args.seed}) "
-              f"to re-simulate episode {args.episode} ...", file=sys.stderr)
-        try:
-            evaluate(args.scene, args.episodes, args.seed, None, "sac", args.checkpoint, path.parent, quiet=True, plot=False)
-        except EvalUsageError as e:
-            raise UsageError(str(e)) from None
+    try:
+        evaluate(args.scene, args.episodes, args.seed, None, "sac", checkpoint, path.parent, quiet=True, plot=False)
+    except EvalUsageError as e:
+        raise UsageError(str(e)) from None
+
+
+def _read(path: Path) -> dict:
     try:
         with np.load(path) as z:
             rec = {k: z[k] for k in z.files}
@@ -79,7 +77,51 @@ def load_recording(args) -> tuple[dict, Path]:
             raise UsageError(f"recording {path} has no {key!r}; re-run python -m xuav_jax.eval")
     if str(rec.get("policy", "sac")) != "sac":
         raise UsageError(f"recording {path} is of the {rec['policy']} policy; explanations need the SAC policy")
-    return rec, path
+    return rec
+
+
+def _checkpoint(args, rec: dict | None) -> str:
+    """The policy to explain with: ``--checkpoint``, else the one the recording names, else the shipped one."""
+    from xuav_jax.eval import DEFAULT_POLICY
+
+    named = str(rec.get("checkpoint", "")) if rec else ""
+    return args.checkpoint or (named if named and Path(named).exists() else str(DEFAULT_POLICY))
+
+
+def _flown_by(rec: dict, checkpoint: str) -> bool:
+    """Whether the recording's actions came from these weights (its SHA-256 matches the file's)."""
+    from xuav_jax.eval import policy_digest
+
+    return Path(checkpoint).exists() and str(rec.get("checkpoint_sha256", "")) == policy_digest(checkpoint)
+
+
+def load_recording(args) -> tuple[dict, Path, str]:
+    """The recording, its path and the policy file to explain it with.
+
+    The default recording is re-made (same seed, same flights) when it is missing or was flown
+    by other weights than the policy that will explain it; an explicit ``--recording`` that
+    does not match is an error, since its flights cannot be reproduced here.
+    """
+    if args.checkpoint and not Path(args.checkpoint).exists():
+        raise UsageError(f"checkpoint {args.checkpoint} does not exist")
+    path = Path(args.recording) if args.recording else Path("runs") / "eval" / args.scene / "episodes.npz"
+    if not path.exists():
+        if args.recording:
+            raise UsageError(f"recording {path} does not exist")
+        print(f"no recording at {path}: re-running the evaluation ({args.episodes} episodes, seed {args.seed}) "
+              f"to re-simulate episode {args.episode} ...", file=sys.stderr)
+        _simulate(args, path, args.checkpoint)
+    rec = _read(path)
+    checkpoint = _checkpoint(args, rec)
+    if not _flown_by(rec, checkpoint):
+        if args.recording:
+            raise UsageError(f"recording {path} was not flown by the weights in {checkpoint}; "
+                             "re-run python -m xuav_jax.eval with them, or pass the --checkpoint that flew it")
+        print(f"the recording at {path} was flown by other weights than {checkpoint}: re-running the evaluation "
+              f"({args.episodes} episodes, seed {args.seed}) ...", file=sys.stderr)
+        _simulate(args, path, checkpoint)
+        rec = _read(path)
+    return rec, path, checkpoint
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,11 +135,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     from xuav_jax import features
-    from xuav_jax.eval import DEFAULT_POLICY, load_policy_fn
+    from xuav_jax.eval import load_policy_fn
     from xuav_jax.explain import explain_window
     from xuav_jax.explain.attribution import make_window_gradients
 
-    rec, rec_path = load_recording(args)
+    rec, rec_path, checkpoint = load_recording(args)
     n_eps = rec["obs"].shape[1]
     k = args.episode
     if k >= n_eps:
@@ -110,11 +152,10 @@ def _run(args) -> int:
     if not args.all and args.window > last:
         raise UsageError(f"window {args.window}..{args.window + ws - 1} runs past the end of episode {k} "
                          f"({length} steps): valid --window is 0..{last}")
-    checkpoint = args.checkpoint or str(rec.get("checkpoint", "")) or str(DEFAULT_POLICY)
     from xuav_jax.eval import UsageError as EvalUsageError
 
     try:
-        policy_fn, _ = load_policy_fn("sac", checkpoint if Path(checkpoint).exists() else None)
+        policy_fn, _ = load_policy_fn("sac", checkpoint)
     except EvalUsageError as e:
         raise UsageError(str(e)) from None
     grads_fn = make_window_gradients(policy_fn)
