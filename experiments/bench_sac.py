@@ -44,8 +44,11 @@ def main(argv=None) -> int:
         ts = tr.init(jax.random.PRNGKey(0))
         ts, es, buf = tr.reset(ts)
         # Fill the replay beyond one batch with real transitions before timing.
+        t_fill = time.perf_counter()
         while int(buf.size) < bs:
             ts, es, buf, _ = tr.train_call(ts, es, buf)
+        print(f"batch {bs}: compiled and filled the replay ({int(buf.size)} rows) in "
+              f"{time.perf_counter() - t_fill:.1f} s", flush=True)
         for _ in range(2):
             ts, es, buf, s = tr.train_call(ts, es, buf)
         jax.block_until_ready(ts)

@@ -1,5 +1,6 @@
 """The depth camera: MJX ray primitives, culled casting vs mujoco.mj_ray, the thin pole, the grid."""
 
+import dataclasses
 import math
 
 import jax
@@ -130,3 +131,47 @@ def test_nearest_obstacle_is_exact(suburban_env):
             assert got == pytest.approx(ref, abs=1e-3)
         else:
             assert got >= 30.0 - 1e-3 or got == pytest.approx(ref, abs=1e-3)
+
+
+def _six_plane_view(t, rows, cam, rot):
+    """The view test as six planes per strip (the reference form of depth._in_view)."""
+    planes = jnp.asarray(depth.strip_planes(CAM), jnp.float32)
+    normals = planes[..., :3] @ rot.T
+    centre, ext = t.pos[rows] - cam, t.extent[rows]
+    low = jnp.einsum("gpi,ci->gpc", normals, centre) - jnp.einsum("gpi,ci->gpc", jnp.abs(normals), ext)
+    return jnp.all(low <= planes[..., 3:4], axis=1) & (rows < t.pos.shape[0] - 1)[None, :]
+
+
+def test_view_test_and_selection_modes_agree(suburban_env):
+    tables = suburban_env.tables
+    rng = np.random.default_rng(11)
+    first = dataclasses.replace(CAM, selection="first")
+    nearest = dataclasses.replace(CAM, selection="nearest")
+    cast_first = jax.jit(lambda xy, yaw: depth.cast(tables, xy, yaw, first))
+    cast_nearest = jax.jit(lambda xy, yaw: depth.cast(tables, xy, yaw, nearest))
+    passed = 0
+    for _ in range(40):
+        xy = jnp.asarray(rng.uniform(-140, 140, 2), jnp.float32)
+        yaw = jnp.float32(rng.uniform(-math.pi, math.pi))
+        cam, rot = depth.camera_pose(xy, yaw, CAM)
+        for kind in depth.PRIMITIVE_TYPES:
+            t = tables.table(kind)
+            rows = t.cells[depth.cell_index(tables, xy)]
+            ok, _ = depth._in_view(t, rows, cam, rot, CAM)
+            np.testing.assert_array_equal(np.asarray(ok), np.asarray(_six_plane_view(t, rows, cam, rot)))
+            passed += int(ok.sum())
+        (a, ov_a), (b, ov_b) = cast_first(xy, yaw), cast_nearest(xy, yaw)
+        assert not bool(ov_a) and not bool(ov_b)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # the same geoms: the same minimum
+    assert passed > 100
+
+
+def test_first_k_takes_passing_rows_in_order_and_overflow_is_flagged(suburban_env):
+    ok = jnp.asarray([[True, False, True, True], [False, False, False, False]])
+    rows = jnp.asarray([7, 8, 9, 10])
+    np.testing.assert_array_equal(np.asarray(depth._first_k(ok, rows, 2, 99)), [[7, 9], [99, 99]])
+    # K of one per type: somewhere a strip sees more, and cull says so
+    small = suburban_env.tables.replace(k=(1, 1, 1))
+    overflowed = [bool(depth.cull(small, jnp.asarray(xy, jnp.float32), jnp.float32(0.3), CAM)[1])
+                  for xy in ((0.0, 0.0), (40.0, -30.0), (-60.0, 70.0), (90.0, 10.0))]
+    assert any(overflowed)

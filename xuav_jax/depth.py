@@ -28,8 +28,9 @@ with the scene:
 2. The image is split into ``col_groups`` vertical strips.  Each strip's view volume is
    bounded by six planes (near, far at 20 m planar depth, its two azimuth edges, top and
    bottom); each candidate's axis-aligned bounding box is tested against them (exact for
-   a convex volume: a box that fails a plane lies wholly outside).  Of those that pass, the
-   ``K`` nearest per type are ray cast for that strip's rays only.  ``K`` is chosen per
+   a convex volume: a box that fails a plane lies wholly outside).  Of those that pass, ``K``
+   per type (the first in list order, or the nearest: ``CameraConfig.selection``) are ray
+   cast for that strip's rays only.  ``K`` is chosen per
    scene from the maximum number that pass over many sampled poses, plus a margin, and
    every step reports ``overflow`` (more passed than ``K`` somewhere): it is 0 in every
    measured run; a non-zero value would mean a possibly missed obstacle.
@@ -89,6 +90,10 @@ class CameraConfig:
     """vertical image strips culled separately (must divide the ray columns)"""
     k_margin: int = 2
     """extra geoms per type cast beyond the sampled maximum that pass the view test"""
+    selection: str = "nearest"
+    """which K of a strip's passing candidates are cast: 'first' (in candidate-list order, by a
+    prefix-sum compaction) or 'nearest' (``lax.top_k`` on the distance); the same set unless a
+    strip overflows K, and then 'nearest' keeps the closest"""
 
     @property
     def cols(self) -> int:
@@ -303,7 +308,8 @@ def strip_planes(cfg: CameraConfig) -> np.ndarray:
     """Outward plane normals and offsets of each strip's view volume, camera frame.
 
     Returns (col_groups, 6, 4): rows ``(nx, ny, nz, offset)``; a point ``p`` is outside a
-    plane when ``n . p > offset``.
+    plane when ``n . p > offset``.  (The reference form of the view test; :func:`_in_view`
+    evaluates the same planes sharing the strips' common edges.)
     """
     ha, va = math.radians(cfg.fov_h_deg) , math.radians(cfg.fov_v_deg / 2)
     edges = ha / 2 - np.arange(cfg.col_groups + 1) * ha / cfg.col_groups  # left to right
@@ -321,16 +327,35 @@ def strip_planes(cfg: CameraConfig) -> np.ndarray:
     return np.asarray(out)
 
 
+def _shared_planes(cfg: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The planes of :func:`strip_planes` without repeats: the four every strip shares
+    (near, far, above, below; (4, 4) rows ``(nx, ny, nz, offset)``) and the ``G + 1`` azimuth
+    edges' normals (G + 1, 3), left to right.  Strip ``g`` is bounded by edge ``g``'s normal
+    (its left plane) and the negated normal of edge ``g + 1`` (its right plane)."""
+    planes = strip_planes(cfg)
+    common = planes[0, [0, 1, 4, 5]]
+    edges = np.concatenate([planes[:, 2, :3], -planes[-1:, 3, :3]])
+    return common, edges
+
+
 def _in_view(t: PrimitiveTable, rows: jax.Array, cam: jax.Array, rot: jax.Array, cfg: CameraConfig):
-    """Which candidates' bounding boxes touch each strip's view volume (G, C), and their distance (C,)."""
-    planes = jnp.asarray(strip_planes(cfg), jnp.float32)  # (G, 6, 4)
-    normals_w = planes[..., :3] @ rot.T  # (G, 6, 3) world-frame normals
+    """Which candidates' bounding boxes touch each strip's view volume (G, C), and their distance (C,).
+
+    A box is outside a plane when its lowest value of ``n . x`` over its corners exceeds the
+    plane's offset; the shared planes are tested once per candidate and each of the ``G + 1``
+    azimuth edges once, not six planes per strip.
+    """
+    common, edges = _shared_planes(cfg)
+    common_w = jnp.asarray(common[:, :3], jnp.float32) @ rot.T  # (4, 3) world-frame normals
+    edges_w = jnp.asarray(edges, jnp.float32) @ rot.T  # (G + 1, 3)
     centre = t.pos[rows] - cam  # (C, 3)
     ext = t.extent[rows]
-    # The box's lowest value of n . x over its corners; outside when above the offset.
-    low = jnp.einsum("gpi,ci->gpc", normals_w, centre) - jnp.einsum("gpi,ci->gpc", jnp.abs(normals_w), ext)
-    ok = jnp.all(low <= planes[..., 3:4], axis=1)  # (G, C)
-    ok &= (rows < t.pos.shape[0] - 1)[None, :]  # padding
+    dot = lambda n, x: n[:, 0:1] * x[None, :, 0] + n[:, 1:2] * x[None, :, 1] + n[:, 2:3] * x[None, :, 2]  # noqa: E731
+    inside = jnp.all(dot(common_w, centre) - dot(jnp.abs(common_w), ext) <= jnp.asarray(common[:, 3:4], jnp.float32), axis=0)
+    inside &= rows < t.pos.shape[0] - 1  # padding
+    side = dot(edges_w, centre)  # (G + 1, C)
+    spread = dot(jnp.abs(edges_w), ext)
+    ok = (side[:-1] - spread[:-1] <= 0.0) & (-side[1:] - spread[1:] <= 0.0) & inside[None, :]  # (G, C)
     dist = jnp.linalg.norm(jnp.maximum(jnp.abs(centre) - ext, 0.0), axis=-1)
     return ok, dist
 
@@ -347,6 +372,17 @@ def visible_counts(tables: SceneTables, xy, yaw, cfg: CameraConfig) -> jax.Array
     return jnp.stack(out)
 
 
+def _first_k(ok: jax.Array, rows: jax.Array, k: int, dummy: int) -> jax.Array:
+    """Per strip, the first ``k`` candidate rows that pass (G, k), padded with ``dummy``.
+
+    A prefix sum numbers the passing candidates; slot ``j`` takes the one numbered ``j``
+    (a one-hot reduction, no sort and no scatter).
+    """
+    slot = jnp.cumsum(ok, axis=1) - 1  # (G, C) index among the passing ones
+    hit = ok[:, None, :] & (slot[:, None, :] == jnp.arange(k)[None, :, None])  # (G, k, C)
+    return jnp.where(hit.any(-1), (hit * rows[None, None, :]).sum(-1), dummy).astype(jnp.int32)
+
+
 def cull(tables: SceneTables, xy, yaw, cfg: CameraConfig):
     """Rows to ray cast per type, each (G, K_type), and whether any strip overflowed K."""
     cam, rot = camera_pose(xy, yaw, cfg)
@@ -355,13 +391,18 @@ def cull(tables: SceneTables, xy, yaw, cfg: CameraConfig):
     for kind, k in zip(PRIMITIVE_TYPES, tables.k):
         t = tables.table(kind)
         rows = t.cells[cell]
+        dummy = t.pos.shape[0] - 1
         ok, dist = _in_view(t, rows, cam, rot, cfg)
-        score = jnp.where(ok, dist[None, :], jnp.inf)  # (G, C)
-        if k < rows.shape[0]:
+        if k >= rows.shape[0]:
+            chosen = jnp.where(ok, rows[None, :], dummy)
+        elif cfg.selection == "first":
+            chosen = _first_k(ok, rows, k, dummy)
+        elif cfg.selection == "nearest":
+            score = jnp.where(ok, dist[None, :], jnp.inf)  # (G, C)
             _, idx = jax.lax.top_k(-score, k)  # (G, K)
+            chosen = jnp.where(jnp.isfinite(jnp.take_along_axis(score, idx, 1)), rows[idx], dummy)
         else:
-            idx = jnp.broadcast_to(jnp.arange(rows.shape[0]), (score.shape[0], rows.shape[0]))
-        chosen = jnp.where(jnp.isfinite(jnp.take_along_axis(score, idx, 1)), rows[idx], t.pos.shape[0] - 1)
+            raise ValueError(f"selection must be 'first' or 'nearest', got {cfg.selection!r}")
         selected.append(chosen)
         overflow |= jnp.any(ok.sum(axis=1) > k)
     return tuple(selected), overflow
