@@ -140,6 +140,8 @@ def test_bad_inputs_exit_2_with_one_line(tmp_path):
         (["--resume"], "--resume needs --name"),
         (["--resume", "--name", "x", "--preset", "cpu"], "--preset cannot be combined with --resume"),
         (["--result-json", "/nonexistent/dir/r.json"], "its folder does not exist"),
+        (["--select-scene-seeds", "4"], "needs a scene env"),
+        (["--select-scene-seeds", "4", "--eval-every-s", "0"], "select_scene_seeds needs eval_every_s > 0"),
     ],
 )
 def test_bad_arguments_in_process(argv, message, tmp_path, capsys):
@@ -235,6 +237,19 @@ def test_evaluations_during_training_pick_and_ship_the_best_policy(tmp_path):
     card = json.loads((tmp_path / "e" / "policy.json").read_text())
     assert card["env_steps"] == best_steps
     assert json.loads((tmp_path / "e" / "best_policy.json").read_text())["selection_success_rate"] == best
+
+
+def test_evaluations_during_training_fly_the_selection_env(tmp_path):
+    # Training on the toy env, selecting on a variant where every episode succeeds at once:
+    # the evaluations (and so the choice of policy) must come from the selection env.
+    config = replace_flat(CONFIG, total_env_steps=240, eval_every_s=1e-3, eval_during_episodes=4)
+    result = train.run_training(PointToTarget(), config, tmp_path / "s", env_name="toy", progress=False,
+                                select_env=PointToTarget(tolerance=100.0))
+    assert len(result["eval_curve"]["success_rate"]) >= 2
+    assert all(r == 1.0 for r in result["eval_curve"]["success_rate"])
+    card = json.loads((tmp_path / "s" / "policy.json").read_text())
+    assert card["selection_success_rate"] == 1.0 and card["selection_episodes"] == 4
+    assert result["final_success_rate"] is None  # eval_episodes 0: the training env is not evaluated
 
 
 def test_time_budget_stops_training(tmp_path):

@@ -358,14 +358,23 @@ def make_env(scene: str = "suburban", scene_seed: int | None = None, path: str |
     if layouts > 1:
         if path is not None:
             raise SceneError("several layouts need a scene kind, not an MJCF file")
-        if scene not in SCENE_KINDS:
-            raise SceneError(f"unknown scene {scene!r}; valid scenes: {', '.join(SCENE_KINDS)}")
-        seeds = [scene_seed or 0] + [EXTRA_LAYOUT_SEED + i for i in range(layouts - 1)]
-        xml, centres = tiled_scene_xml(scene, seeds)
-        model = mujoco.MjModel.from_xml_string(xml)
-        return NavEnv(model, config, scene_name=f"{scene} x{layouts}", centres=centres)
+        return make_tiled_env(scene, [scene_seed or 0] + [EXTRA_LAYOUT_SEED + i for i in range(layouts - 1)], **overrides)
     if layouts < 1:
         raise SceneError(f"layouts must be >= 1, got {layouts}")
     model = load_scene_model(scene, scene_seed, path)
     name = scene if path is None else Path(path).stem
     return NavEnv(model, config, scene_name=name)
+
+
+def make_tiled_env(scene: str, seeds, **overrides) -> NavEnv:
+    """The navigation env on the generated layouts ``seeds`` of kind ``scene``, tiled side by side
+    (:func:`xuav_jax.scenes.tiled_scene_xml`); every episode starts in a random one."""
+    config = dataclasses.replace(EnvConfig(), **overrides)
+    if scene not in SCENE_KINDS:
+        raise SceneError(f"unknown scene {scene!r}; valid scenes: {', '.join(SCENE_KINDS)}")
+    seeds = [int(x) for x in seeds]
+    if not seeds:
+        raise SceneError("no layouts to tile")
+    xml, centres = tiled_scene_xml(scene, seeds)
+    model = mujoco.MjModel.from_xml_string(xml)
+    return NavEnv(model, config, scene_name=f"{scene} x{len(seeds)}", centres=centres)

@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
         if kind is bool:
             group.add_argument(_flag(name), action=argparse.BooleanOptionalAction, **kwargs)
         elif typing.get_origin(kind) is tuple:
-            group.add_argument(_flag(name), type=int, nargs="+", metavar="W", **kwargs)
+            group.add_argument(_flag(name), type=int, nargs="*", metavar="N", **kwargs)
         else:
             group.add_argument(_flag(name), type=kind, metavar="N" if kind is int else "X", **kwargs)
     return p
@@ -187,8 +187,18 @@ def _plot(curve: dict, path: Path, title: str, evals: list[dict] | None = None) 
     plt.close(fig)
 
 
+def make_selection_env(name: str, seeds):
+    """The env the evaluations during training fly: the tiled validation layouts ``seeds`` of scene ``name``."""
+    if name == "toy":
+        raise UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
+    from xuav_jax.env import make_tiled_env
+
+    return make_tiled_env(name, seeds)
+
+
 def _evaluate_during(env, trainer, ts, config, env_steps: int, wall_clock: float) -> dict:
-    """Deterministic success on ``eval_during_episodes`` episodes (seeds apart from the final eval's)."""
+    """Deterministic success on ``eval_during_episodes`` episodes (seeds apart from the final eval's)
+    of ``env``: the training env, or the validation layouts of ``select_scene_seeds``."""
     import jax
 
     from xuav_jax.sac.networks import policy_apply
@@ -215,10 +225,13 @@ def run_training(
     command: str = "",
     progress: bool = True,
     mesh=None,
+    select_env=None,
 ) -> dict:
     """Train (or continue) a run in ``run_dir`` and return the result dict.
 
     ``mesh``: the devices to train on (``xuav_jax.parallel.device_mesh``; default one device).
+    ``select_env``: the env the evaluations during training fly to pick the best policy
+    (``make_selection_env``; default ``env``).
     With several processes every process runs this; only process 0 writes files, evaluates
     and reports, and its clock decides when to stop.  Raises ``CheckpointError`` for a bad
     checkpoint on ``resume`` and ``NonFiniteError`` when a loss or parameter stops being
@@ -280,6 +293,9 @@ def run_training(
         if card.get("env_steps", 0) <= env_steps:
             best = {"env_steps": card["env_steps"], "success_rate": card["selection_success_rate"], "params": params}
     wall0 = wall_clock
+    selection_name = getattr(select_env or env, "scene_name", env_name)
+    if select_env is not None and config.select_scene_seeds:
+        selection_name += f" (scene seeds {', '.join(str(x) for x in config.select_scene_seeds)})"
 
     def keep_going() -> bool:
         out_of_time = config.time_budget_s > 0 and wall_clock >= config.time_budget_s
@@ -344,7 +360,7 @@ def run_training(
                 if config.eval_every_s > 0 and (now - t_last_eval >= config.eval_every_s
                                                 or env_steps >= config.total_env_steps
                                                 or (config.time_budget_s > 0 and wall_clock >= config.time_budget_s)):
-                    point = _evaluate_during(env, trainer, ts, config, env_steps, wall_clock)
+                    point = _evaluate_during(select_env or env, trainer, ts, config, env_steps, wall_clock)
                     t_last_eval = time.perf_counter()
                     t_prev = t_last_eval  # keep steps/s about training; the wall clock includes evaluations
                     wall_clock = wall0 + (t_last_eval - t_start)
@@ -352,7 +368,8 @@ def run_training(
                     if best is None or point["success_rate"] >= best["success_rate"]:
                         best = {**point, "params": jax.device_get(trainer.policy_params(jax.device_get(ts)))}
                         ckpt.export_policy(run_dir / "best_policy", best["params"], config, obs_size, action_size,
-                                           {"env": env_name, "env_steps": env_steps, "selection_success_rate": point["success_rate"]})
+                                           {"env": env_name, "env_steps": env_steps, "selection_success_rate": point["success_rate"],
+                                            "selection_env": selection_name})
                     ckpt.atomic_write_bytes(run_dir / "evals.json", (json.dumps(evals, indent=1) + "\n").encode())
                     if bar is None and progress:
                         print(f"[eval at {env_steps} steps, {wall_clock:.0f}s] deterministic success "
@@ -380,6 +397,9 @@ def run_training(
     final_success = None if final is None else final["success_rate"]
     chosen_steps = env_steps if best is None else int(best["env_steps"])
     card = {"env": env_name, "env_steps": chosen_steps, "final_success_rate": final_success}
+    if best is not None:
+        card.update(selection_env=selection_name, selection_success_rate=best["success_rate"],
+                    selection_episodes=config.eval_during_episodes)
     ckpt.export_policy(run_dir / "policy", policy_params, config, obs_size, action_size, card)
 
     curve = _curve(rows)
@@ -403,6 +423,7 @@ def run_training(
         "curve": curve,
         "eval_curve": {k: [p[k] for p in evals] for k in ("env_steps", "wall_clock_s", "success_rate")},
         "policy_env_steps": chosen_steps,
+        "selection_env": selection_name if config.eval_every_s > 0 else None,
     }
     text = json.dumps(result, indent=2) + "\n"
     (run_dir / "result.json").write_text(text)
@@ -417,7 +438,7 @@ def _resolve(args, lead: bool = True) -> tuple[cfg.TrainConfig, str, Path, bool]
     ``lead``: this is the process that writes the run folder (the others do not check it).
     """
     overrides = {name: getattr(args, name) for name, _, _ in cfg.flat_fields() if hasattr(args, name)}
-    for name in ("actor_hidden", "critic_hidden"):
+    for name in ("actor_hidden", "critic_hidden", "select_scene_seeds"):
         if name in overrides:
             overrides[name] = tuple(overrides[name])
     runs_dir = Path(args.runs_dir)
@@ -490,10 +511,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
             raise UsageError(f"--result-json {args.result_json}: its folder does not exist")
         env = make_environment(env_name, config.layouts)
+        select_env = make_selection_env(env_name, config.select_scene_seeds) if config.select_scene_seeds else None
         command = shlex.join(["python", "-m", "xuav_jax.train", *argv])
         result = run_training(
             env, config, run_dir, env_name=env_name, resume=resume, result_json=args.result_json, command=command,
-            mesh=mesh,
+            mesh=mesh, select_env=select_env,
         )
     except (UsageError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)

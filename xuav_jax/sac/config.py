@@ -58,6 +58,7 @@ class TrainConfig:
     eval_episodes: int = _field(100, "deterministic-policy evaluation episodes at the end of training")
     eval_every_s: float = _field(0.0, "wall-clock seconds between deterministic evaluations during training, which pick the best policy (0 = none: the last policy ships)")
     eval_during_episodes: int = _field(100, "episodes per evaluation during training (seeds distinct from the final evaluation's)")
+    select_scene_seeds: tuple[int, ...] = _field((), "the evaluations during training fly these generated layouts (scene seeds, tiled; validation layouts no result table reports) instead of the training env; empty = the training env")
     sac: SACConfig = dataclasses.field(default_factory=SACConfig, metadata={"doc": "algorithm hyperparameters"})
 
 
@@ -146,6 +147,8 @@ def from_dict(d: dict) -> TrainConfig:
     for name in ("actor_hidden", "critic_hidden"):
         if name in sac:
             sac[name] = tuple(int(w) for w in sac[name])
+    if "select_scene_seeds" in d:
+        d["select_scene_seeds"] = tuple(int(x) for x in d["select_scene_seeds"])
     unknown = (set(d) - TRAIN_FIELDS) | (set(sac) - SAC_FIELDS)
     if unknown:
         raise ValueError(f"unknown config field(s): {', '.join(sorted(unknown))}")
@@ -168,6 +171,8 @@ def validate(config: TrainConfig) -> None:
         (c.time_budget_s >= 0, "time_budget_s must be >= 0"),
         (c.eval_every_s >= 0, "eval_every_s must be >= 0"),
         (c.eval_during_episodes >= 1, "eval_during_episodes must be >= 1"),
+        (all(x >= 0 for x in c.select_scene_seeds), "select_scene_seeds must be >= 0"),
+        (not c.select_scene_seeds or c.eval_every_s > 0, "select_scene_seeds needs eval_every_s > 0 (the evaluations that fly them)"),
         (c.eval_episodes >= 0, "eval_episodes must be >= 0"),
         (len(s.actor_hidden) >= 1 and len(s.critic_hidden) >= 1, "actor_hidden and critic_hidden need at least one layer"),
         (all(w >= 1 for w in s.actor_hidden) and all(w >= 1 for w in s.critic_hidden), "hidden widths must be >= 1"),
