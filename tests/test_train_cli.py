@@ -141,7 +141,6 @@ def test_bad_inputs_exit_2_with_one_line(tmp_path):
         (["--resume", "--name", "x", "--preset", "cpu"], "--preset cannot be combined with --resume"),
         (["--result-json", "/nonexistent/dir/r.json"], "its folder does not exist"),
         (["--select-scene-seeds", "4"], "needs a scene env"),
-        (["--select-scene-seeds", "4", "--eval-every-s", "0"], "select_scene_seeds needs eval_every_s > 0"),
     ],
 )
 def test_bad_arguments_in_process(argv, message, tmp_path, capsys):

@@ -189,8 +189,6 @@ def _plot(curve: dict, path: Path, title: str, evals: list[dict] | None = None) 
 
 def make_selection_env(name: str, seeds):
     """The env the evaluations during training fly: the tiled validation layouts ``seeds`` of scene ``name``."""
-    if name == "toy":
-        raise UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
     from xuav_jax.env import make_tiled_env
 
     return make_tiled_env(name, seeds)
@@ -511,7 +509,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
             raise UsageError(f"--result-json {args.result_json}: its folder does not exist")
         env = make_environment(env_name, config.layouts)
-        select_env = make_selection_env(env_name, config.select_scene_seeds) if config.select_scene_seeds else None
+        if env_name == "toy" and "select_scene_seeds" in vars(args):
+            raise UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
+        select_env = None
+        if config.select_scene_seeds and config.eval_every_s > 0 and env_name != "toy":
+            select_env = make_selection_env(env_name, config.select_scene_seeds)
         command = shlex.join(["python", "-m", "xuav_jax.train", *argv])
         result = run_training(
             env, config, run_dir, env_name=env_name, resume=resume, result_json=args.result_json, command=command,

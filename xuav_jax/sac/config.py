@@ -58,7 +58,7 @@ class TrainConfig:
     eval_episodes: int = _field(100, "deterministic-policy evaluation episodes at the end of training")
     eval_every_s: float = _field(0.0, "wall-clock seconds between deterministic evaluations during training, which pick the best policy (0 = none: the last policy ships)")
     eval_during_episodes: int = _field(100, "episodes per evaluation during training (seeds distinct from the final evaluation's)")
-    select_scene_seeds: tuple[int, ...] = _field((), "the evaluations during training fly these generated layouts (scene seeds, tiled; validation layouts no result table reports) instead of the training env; empty = the training env")
+    select_scene_seeds: tuple[int, ...] = _field((), "the evaluations during training fly these generated layouts of the training scene (scene seeds, tiled; validation layouts no result table reports) instead of the training env; empty = the training env; unused without eval_every_s or on the toy env")
     sac: SACConfig = dataclasses.field(default_factory=SACConfig, metadata={"doc": "algorithm hyperparameters"})
 
 
@@ -68,7 +68,10 @@ PRESETS: dict[str, TrainConfig] = {
     # final evaluation), evaluating every 4 min to ship the best policy.  From the ablation
     # (experiments/results/ablation_cpu.json): 2 updates per iteration instead of 4 and critics
     # without LayerNorm each ran more env steps in the same time and scored higher here; nine
-    # suburban layouts instead of one lifted unseen layouts and the urban scene to 98%.
+    # suburban layouts instead of one lifted unseen layouts and the urban scene to 98%.  The
+    # evaluations that pick the shipped policy fly validation layouts (suburban seeds 4-6,
+    # which no result table reports), 300 episodes each time: picking on the training layouts
+    # did not predict the unseen ones (policy_selection.json).
     "cpu": TrainConfig(
         total_env_steps=20_000_000,
         time_budget_s=1500.0,
@@ -77,6 +80,8 @@ PRESETS: dict[str, TrainConfig] = {
         replay_capacity=1_000_000,
         updates_per_iteration=2,
         layouts=9,
+        select_scene_seeds=(4, 5, 6),
+        eval_during_episodes=300,
         sac=SACConfig(critic_layer_norm=False),
     ),
     # One H100: updates, not envs, dominate, so many envs and big batches per update.  On D GPUs
@@ -172,7 +177,6 @@ def validate(config: TrainConfig) -> None:
         (c.eval_every_s >= 0, "eval_every_s must be >= 0"),
         (c.eval_during_episodes >= 1, "eval_during_episodes must be >= 1"),
         (all(x >= 0 for x in c.select_scene_seeds), "select_scene_seeds must be >= 0"),
-        (not c.select_scene_seeds or c.eval_every_s > 0, "select_scene_seeds needs eval_every_s > 0 (the evaluations that fly them)"),
         (c.eval_episodes >= 0, "eval_episodes must be >= 0"),
         (len(s.actor_hidden) >= 1 and len(s.critic_hidden) >= 1, "actor_hidden and critic_hidden need at least one layer"),
         (all(w >= 1 for w in s.actor_hidden) and all(w >= 1 for w in s.critic_hidden), "hidden widths must be >= 1"),
