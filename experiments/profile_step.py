@@ -175,6 +175,10 @@ def main(argv=None) -> int:
               "substeps": env.config.substeps, "scan": args.scan, "rows": []}
     print(f"device: {device}")
     key = jax.random.PRNGKey(0)
+    def save():
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+
     for n in args.envs:
         parts = {}
         for mode in modes:
@@ -195,6 +199,7 @@ def main(argv=None) -> int:
             row[name] = {"env_steps_per_s": rate, "ns_per_env_step": 1e9 / rate, "calls": calls, "first_call_s": first}
             print(f"{n:6d} envs  {name:18s} {rate:14,.0f} env-steps/s  {1e9 / rate:8.1f} ns/env-step", flush=True)
         result["rows"].append(row)
+        save()  # each env count as it finishes
     if args.trace:
         n = max(args.envs)
         run, state = _step_scan(env, n, args.scan)
@@ -206,13 +211,15 @@ def main(argv=None) -> int:
                 for i in range(3):
                     state = run(state, jax.random.fold_in(key, i))
                 jax.block_until_ready(state)
-            summary = kernel_summary(tmp, args.top)
+            try:
+                summary = kernel_summary(tmp, args.top)
+            except Exception as e:  # a profiler without device planes or a changed API: keep the timings
+                summary = {"error": f"{type(e).__name__}: {e}"}
         summary.update(num_envs=n, calls=3, selection=cam.selection)
         result["trace"] = summary
         for k in summary.get("kernels", []):
             print(f"  {k['share']:6.1%} {k['ms']:9.2f} ms x{k['count']:<5d} {k['name'][:100]}")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    save()
     print(f"wrote {args.out}")
     return 0
 
