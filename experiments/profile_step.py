@@ -153,6 +153,7 @@ def main(argv=None) -> int:
     p.add_argument("--scan", type=int, default=10, help="steps per jitted call")
     p.add_argument("--min-seconds", type=float, default=2.0, help="time each part at least this long")
     p.add_argument("--selection", default="first,nearest", help="culling selection modes to time, comma-separated")
+    p.add_argument("--col-groups", default="", help="also time the full step with these image-strip counts, comma-separated (each must divide the ray columns)")
     p.add_argument("--trace", action="store_true", help="also trace the full step at the largest env count")
     p.add_argument("--top", type=int, default=25, help="kernels listed from the trace")
     p.add_argument("--out", default=str(RESULTS / "profile_step.json"), help="result JSON path")
@@ -167,14 +168,30 @@ def main(argv=None) -> int:
     cam = env.config.camera
     envs = {m: env if m == cam.selection else make_env(args.scene, camera=dataclasses.replace(cam, selection=m))
             for m in modes}
+    try:
+        groups = [int(g) for g in args.col_groups.split(",") if g]
+    except ValueError:
+        p.error(f"--col-groups must be comma-separated integers, got {args.col_groups!r}")
+    if any(g < 1 or cam.cols % g for g in groups):
+        p.error(f"--col-groups values must divide the {cam.cols} ray columns")
+    strip_envs = {}
+    for g in groups:
+        if g == cam.col_groups:
+            continue
+        for m in modes:
+            e = make_env(args.scene, camera=dataclasses.replace(cam, selection=m, col_groups=g))
+            strip_envs[(g, m)] = e
+            print(f"col_groups {g}, {m}: K per type {e.tables.k}", flush=True)
     result = {"command": "python -m experiments.profile_step " + " ".join(argv if argv is not None else sys.argv[1:]),
               "device": device, "jax": jax.__version__, "scene": args.scene, "rays": cam.num_rays,
               "k_per_type": dict(zip(depth.PRIMITIVE_TYPES, env.tables.k)),
               "candidates_per_type": dict(zip(depth.PRIMITIVE_TYPES, (int(env.tables.table(t).cells.shape[1])
                                                                      for t in depth.PRIMITIVE_TYPES))),
-              "substeps": env.config.substeps, "scan": args.scan, "rows": []}
+              "substeps": env.config.substeps, "scan": args.scan, "col_groups": cam.col_groups, "rows": []}
+    result["k_by_col_groups"] = {str(g): list(e.tables.k) for (g, m), e in strip_envs.items() if m == modes[0]}
     print(f"device: {device}")
     key = jax.random.PRNGKey(0)
+
     def save():
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
@@ -188,6 +205,8 @@ def main(argv=None) -> int:
                 lambda xy, yaw, c=c: depth.depth_grid(depth.planar_depth(env.tables, depth.cast(env.tables, xy, yaw, c)[0], c), c),
                 n, args.scan)
             parts[f"cull[{mode}]"] = _pose_scan(lambda xy, yaw, c=c: depth.cull(env.tables, xy, yaw, c)[0], n, args.scan)
+        for (g, m), e in strip_envs.items():
+            parts[f"full[{m}, {g} strips]"] = _step_scan(e, n, args.scan)
         parts["physics"] = _physics_scan(env, n, args.scan)
         parts["nearest_obstacle"] = _pose_scan(
             lambda xy, yaw: depth.nearest_obstacle(env.tables, jnp.concatenate([xy, jnp.full((1,), 20.0, jnp.float32)])),
@@ -197,7 +216,7 @@ def main(argv=None) -> int:
             sec, calls, first = _time(item[0], item[1], key, args.min_seconds)
             rate = n * args.scan / sec
             row[name] = {"env_steps_per_s": rate, "ns_per_env_step": 1e9 / rate, "calls": calls, "first_call_s": first}
-            print(f"{n:6d} envs  {name:18s} {rate:14,.0f} env-steps/s  {1e9 / rate:8.1f} ns/env-step", flush=True)
+            print(f"{n:6d} envs  {name:26s} {rate:14,.0f} env-steps/s  {1e9 / rate:8.1f} ns/env-step", flush=True)
         result["rows"].append(row)
         save()  # each env count as it finishes
     if args.trace:
