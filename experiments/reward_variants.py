@@ -2,14 +2,15 @@
 
 ``python -m experiments.reward_variants --variants alpha3=1.0 crash_penalty=-50 [--budget-s 600]``
 trains the cpu preset (nine suburban layouts, selection on validation layouts 4-6) once per
-variant, each a set of :class:`xuav_jax.reward.RewardConfig` overrides (``NAME=VALUE``,
+variant, each a set of :class:`xuav_jax.reward.RewardConfig` overrides of the defaults (``NAME=VALUE``,
 several joined by ``,``), for the same wall-clock budget and seed, and reports each run's
 evaluations on the validation layouts and its chosen policy.  The paper gives the terminal
 values, d_crash and the 10 m range of eq. (5) but not alpha_1..alpha_5 or iota; the crashes
 that remain (see the closing notes of issue 4) are side passes within 1.5 m of poles and
 canopies at full speed, where eq. (5)'s punishment (alpha3 = 0.5) is smaller than eq. (3)'s
 progress reward (+0.67 per step at 8 m/s).  A run whose ``result.json`` exists is read, not
-rerun.  Writes ``experiments/results/reward_variants.json``.
+rerun; each run folder keeps the constants it trained with (``reward.json``).  Writes
+``experiments/results/reward_variants.json``.
 """
 
 from __future__ import annotations
@@ -72,10 +73,13 @@ def main(argv=None) -> int:
             result = json.loads((run_dir / "result.json").read_text())
         else:
             env = make_env("suburban", layouts=config.layouts, reward=RewardConfig(**overrides))
+            run_dir.mkdir(parents=True, exist_ok=True)
+            (run_dir / "reward.json").write_text(json.dumps(dataclasses.asdict(env.config.reward), indent=1) + "\n")
             result = run_training(env, config, run_dir, env_name="suburban",
                                   command=f"experiments.reward_variants {text}", select_env=select_env)
+        reward_config = json.loads((run_dir / "reward.json").read_text())  # the constants it trained with
         card = json.loads((run_dir / "policy.json").read_text())
-        rows.append({"variant": text, "reward_overrides": overrides, "run_dir": str(run_dir),
+        rows.append({"variant": text, "reward_overrides": overrides, "reward_config": reward_config, "run_dir": str(run_dir),
                      "validation_curve": result["eval_curve"], "selection_success_rate": card.get("selection_success_rate"),
                      "final_success_rate": result["final_success_rate"], "final_eval": result["final_eval"],
                      "env_steps": result["env_steps"], "policy_env_steps": result["policy_env_steps"]})

@@ -11,8 +11,14 @@
 
 The paper gives the terminal values, d_crash, the 10 m obstacle range, omega_max and the
 90 deg yaw normaliser, but not alpha_1..alpha_5, delta, beta or iota ("determined through
-comprehensive simulations"); ours are chosen so that flying straight to the goal at full
-speed earns about +0.67 per step from eq. (3) and the shaping terms stay below it.
+comprehensive simulations").  Their scale against the terminal values sets how much a crash
+costs next to the progress it buys.  With alpha_1 = 100 (+0.67 per step of full-speed
+progress from eq. (3), +100 over a whole flight) the -20 of a crash was worth 30 steps of
+progress, and the policy's remaining crashes were side passes within 1.5 m of poles and
+canopies at full speed.  In ``experiments/reward_variants.py`` a crash worth 2.5x more
+(-50 against the same R_C) lifted validation success from 93-96% to 97-99%; keeping the
+paper's -20 / +10 / -10, the same ratio is alpha_1..alpha_5 scaled by 0.4: alpha_1 = 40
+(+0.27 per step at 8 m/s), the shaping terms in proportion.
 """
 
 from __future__ import annotations
@@ -33,15 +39,15 @@ class RewardConfig:
     """eq. (1): reward on a crash (closer than d_crash to an obstacle)"""
     out_penalty: float = -10.0
     """eq. (1): reward on leaving the workspace"""
-    alpha1: float = 100.0
+    alpha1: float = 40.0
     """eq. (2): weight of the distance reward R_dist"""
-    alpha2: float = 0.5
+    alpha2: float = 0.2
     """eq. (2): weight of the position punishment R_pos"""
-    alpha3: float = 0.5
+    alpha3: float = 0.2
     """eq. (2): weight of the obstacle punishment R_obs"""
-    alpha4: float = 0.05
+    alpha4: float = 0.02
     """eq. (2): weight of the action punishment R_act"""
-    alpha5: float = 0.1
+    alpha5: float = 0.04
     """eq. (2): weight of the yaw-error punishment R_yaw"""
     delta: float = 1.0
     """eq. (3): discount on the previous distance"""
