@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 
 
-def crashes(recording: Path) -> list[dict]:
-    """One dict per crashed episode of ``recording``."""
+def crashes(recording: Path, env=None) -> list[dict]:
+    """One dict per crashed episode of ``recording`` (``env``: its scene's env, default: made from the recording)."""
     from xuav_jax import depth, features
     from xuav_jax.env import CRASH, make_env
 
     d = np.load(recording)
     seed = int(d["scene_seed"])
-    env = make_env(str(d["scene"]), None if seed < 0 else seed)
+    env = env or make_env(str(d["scene"]), None if seed < 0 else seed)
     out = []
     for ep in np.nonzero(d["outcome"] == CRASH)[0]:
         n = int(d["length"][ep])  # xy[n] already holds the next episode's start

@@ -42,6 +42,15 @@ def main(argv=None) -> int:
         "git_commit": commit,
         "success_rates": {"suburban_train_final_eval_100": result["final_success_rate"]},
     })
+    if "env_config" in result:  # runs record the env's settings (reward constants included)
+        card["reward"] = result["env_config"].get("reward")
+    else:  # older runs: the defaults at the training commit, which must be the ones checked out
+        import dataclasses
+
+        from xuav_jax.reward import RewardConfig
+
+        card["reward"] = dataclasses.asdict(RewardConfig())
+        card["reward_source"] = "xuav_jax.reward.RewardConfig defaults when shipped (the run did not record them)"
     POLICY.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(run / "policy.msgpack", POLICY.with_suffix(".msgpack"))
     card["weights"] = POLICY.with_suffix(".msgpack").name

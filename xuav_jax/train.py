@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -423,6 +424,9 @@ def run_training(
         "policy_env_steps": chosen_steps,
         "selection_env": selection_name if config.eval_every_s > 0 else None,
     }
+    env_config = getattr(env, "config", None)
+    if dataclasses.is_dataclass(env_config):  # the scene env's settings, its reward constants included
+        result["env_config"] = dataclasses.asdict(env_config)
     text = json.dumps(result, indent=2) + "\n"
     (run_dir / "result.json").write_text(text)
     if result_json:
