@@ -82,4 +82,4 @@ def test_bad_input_one_line_exit_2(args, needle):
     r = _cli(*args)
     assert r.returncode == 2
     assert needle in r.stderr and "Traceback" not in r.stderr
-    assert len([ln for ln in r.stderr.splitlines() if "error" in ln]) == 1
+    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr

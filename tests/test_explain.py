@@ -176,7 +176,7 @@ def test_cli_bad_input_one_line_exit_2(recording, args, needle):
     r = _explain("--recording", str(recording), "--no-plots", *args)
     assert r.returncode == 2, r.stdout + r.stderr
     assert needle in r.stderr and "Traceback" not in r.stderr
-    assert len([ln for ln in r.stderr.splitlines() if "error" in ln]) == 1
+    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
 
 
 def test_recording_flown_by_other_weights_is_refused(recording, tmp_path):

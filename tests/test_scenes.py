@@ -97,7 +97,7 @@ def test_cli_bad_input_one_line_exit_2(args):
     r = _cli(*args)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
-    assert len([line for line in r.stderr.strip().splitlines() if "error" in line]) == 1
+    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
 
 
 def test_check_reports_a_scene_and_rejects_malformed_mjcf(tmp_path):

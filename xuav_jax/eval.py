@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xuav_jax._cli import OneLineParser
 from xuav_jax.scenes import SCENE_KINDS
 
 DEFAULT_POLICY = Path(__file__).resolve().parent.parent / "assets" / "policies" / "suburban_sac.msgpack"
@@ -171,7 +172,7 @@ _non_negative = _int_at_least(0, "non-negative")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m xuav_jax.eval", description=__doc__.split("\n\n")[0].strip("`"))
+    p = OneLineParser(prog="python -m xuav_jax.eval", description=__doc__.split("\n\n")[0].strip("`"))
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="scene to evaluate on")
     p.add_argument("--episodes", type=_positive, default=100, help="episodes (run in parallel)")
     p.add_argument("--seed", type=_non_negative, default=0, help="goal/heading seed: same seed, same table")

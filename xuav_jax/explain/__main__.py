@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xuav_jax._cli import OneLineParser
 from xuav_jax.scenes import SCENE_KINDS
 
 
@@ -38,7 +39,7 @@ def _int(text: str, lo: int, what: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m xuav_jax.explain", description=__doc__.split("\n\n")[0].strip("`"))
+    p = OneLineParser(prog="python -m xuav_jax.explain", description=__doc__.split("\n\n")[0].strip("`"))
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="which evaluation recording")
     p.add_argument("--episode", type=lambda t: _int(t, 0, "--episode"), default=0, help="episode index in the recording")
     p.add_argument("--window", type=lambda t: _int(t, 0, "--window"), default=0, help="first step W of the window")

@@ -10,6 +10,7 @@ import argparse
 import os
 import sys
 
+from xuav_jax._cli import OneLineParser
 from xuav_jax.scenes import SCENE_KINDS, generate, scene_xml
 
 
@@ -24,7 +25,7 @@ def _seed(text: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m xuav_jax.scenes",
         description="Generate a procedural scene as MJCF. The same kind and seed always give the same file.",
     )
