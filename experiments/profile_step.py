@@ -32,21 +32,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
+from experiments.bench_env import _ints
 from xuav_jax import depth
 from xuav_jax.env import make_env
 from xuav_jax.scenes.layout import WORKSPACE_HALF
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def _ints(text: str) -> list[int]:
-    try:
-        vals = [int(x) for x in text.split(",") if x]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not vals or min(vals) < 1:
-        raise argparse.ArgumentTypeError(f"env counts must be positive integers, got {text!r}")
-    return vals
 
 
 def _time(run, carry, key, min_seconds: float) -> tuple[float, int, float]:
@@ -99,25 +90,12 @@ def _step_scan(env, n: int, scan: int):
 
 
 def _physics_scan(env, n: int, scan: int):
-    """The control step's MJX substeps alone (the velocity controller included)."""
-    from xuav_jax import features
-    from xuav_jax._quiet import mjx
-    from xuav_jax.env import velocity_controller
-
+    """The control step's MJX substeps alone (``env.physics``: the velocity controller included)."""
     data = jax.vmap(lambda _: env._data0)(jnp.arange(n))
-
-    def one(d, a):
-        v_cmd, w_cmd = (a[0] + 1.0) * 0.5 * features.V_MAX, a[1] * features.OMEGA_MAX
-
-        def substep(_, d):
-            v_world = v_cmd * jnp.stack([jnp.cos(d.qpos[2]), jnp.sin(d.qpos[2])])
-            return mjx.step(env._mjx_model, d.replace(ctrl=velocity_controller(d.qvel, v_world, -w_cmd)))
-
-        return jax.lax.fori_loop(0, env.config.substeps, substep, d)
 
     def body(d, k):
         a = jax.random.uniform(k, (n, 2), jnp.float32, -1.0, 1.0)
-        return jax.vmap(one)(d, a), None
+        return jax.vmap(env.physics)(d, a), None
 
     return jax.jit(lambda d, k: jax.lax.scan(body, d, jax.random.split(k, scan))[0]), data
 

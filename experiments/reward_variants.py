@@ -58,14 +58,14 @@ def main(argv=None) -> int:
     if args.budget_s <= 0 or args.eval_every_s <= 0:
         p.error("--budget-s and --eval-every-s must be > 0")
 
-    from xuav_jax.env import make_env
+    from xuav_jax.env import make_env, make_tiled_env
     from xuav_jax.reward import RewardConfig
     from xuav_jax.sac import config as cfg
-    from xuav_jax.train import make_selection_env, run_training
+    from xuav_jax.train import run_training
 
     config = cfg.replace_flat(cfg.PRESETS["cpu"], time_budget_s=args.budget_s, eval_every_s=args.eval_every_s,
                               seed=args.seed)
-    select_env = make_selection_env("suburban", config.select_scene_seeds)
+    select_env = make_tiled_env("suburban", config.select_scene_seeds)
     rows = []
     for text, overrides in variants:
         run_dir = Path(args.runs_dir) / text.replace("=", "_").replace(",", "+")

@@ -278,20 +278,24 @@ class NavEnv(Env):
                                       "episode_return", "episode_length", "overflow", "d_obs")}
         return State(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
 
-    def step(self, state: State, action: jax.Array) -> State:
-        """One 10 Hz control step; auto-resets when the episode ends."""
-        cfg, rcfg = self.config, self.config.reward
-        a = jnp.clip(action, -1.0, 1.0)
-        v_cmd = (a[0] + 1.0) * 0.5 * features.V_MAX
-        w_cmd = a[1] * features.OMEGA_MAX  # paper sign: positive = right
-        data = state.pipeline_state
+    def physics(self, data, action: jax.Array):
+        """The ``substeps`` MJX steps of one control step for ``action`` in [-1, 1] (see the module docstring)."""
+        v_cmd = (action[0] + 1.0) * 0.5 * features.V_MAX
+        w_cmd = action[1] * features.OMEGA_MAX  # paper sign: positive = right
 
         def substep(_, d):
             yaw_now = d.qpos[2]  # the velocity command is along the current heading
             v_world = v_cmd * jnp.stack([jnp.cos(yaw_now), jnp.sin(yaw_now)])
             return mjx.step(self._mjx_model, d.replace(ctrl=velocity_controller(d.qvel, v_world, -w_cmd)))
 
-        data = jax.lax.fori_loop(0, cfg.substeps, substep, data)
+        return jax.lax.fori_loop(0, self.config.substeps, substep, data)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One 10 Hz control step; auto-resets when the episode ends."""
+        cfg, rcfg = self.config, self.config.reward
+        a = jnp.clip(action, -1.0, 1.0)
+        w_cmd = a[1] * features.OMEGA_MAX  # paper sign: positive = right
+        data = self.physics(state.pipeline_state, a)
         xy, yaw = data.qpos[:2], data.qpos[2]
         goal = state.info["goal"]
 

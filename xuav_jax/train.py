@@ -188,13 +188,6 @@ def _plot(curve: dict, path: Path, title: str, evals: list[dict] | None = None) 
     plt.close(fig)
 
 
-def make_selection_env(name: str, seeds):
-    """The env the evaluations during training fly: the tiled validation layouts ``seeds`` of scene ``name``."""
-    from xuav_jax.env import make_tiled_env
-
-    return make_tiled_env(name, seeds)
-
-
 def _evaluate_during(env, trainer, ts, config, env_steps: int, wall_clock: float) -> dict:
     """Deterministic success on ``eval_during_episodes`` episodes (seeds apart from the final eval's)
     of ``env``: the training env, or the validation layouts of ``select_scene_seeds``."""
@@ -230,7 +223,7 @@ def run_training(
 
     ``mesh``: the devices to train on (``xuav_jax.parallel.device_mesh``; default one device).
     ``select_env``: the env the evaluations during training fly to pick the best policy
-    (``make_selection_env``; default ``env``).
+    (``xuav_jax.env.make_tiled_env`` of the validation layouts; default ``env``).
     With several processes every process runs this; only process 0 writes files, evaluates
     and reports, and its clock decides when to stop.  Raises ``CheckpointError`` for a bad
     checkpoint on ``resume`` and ``NonFiniteError`` when a loss or parameter stops being
@@ -517,7 +510,9 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
         select_env = None
         if config.select_scene_seeds and config.eval_every_s > 0 and env_name != "toy":
-            select_env = make_selection_env(env_name, config.select_scene_seeds)
+            from xuav_jax.env import make_tiled_env
+
+            select_env = make_tiled_env(env_name, config.select_scene_seeds)
         command = shlex.join(["python", "-m", "xuav_jax.train", *argv])
         result = run_training(
             env, config, run_dir, env_name=env_name, resume=resume, result_json=args.result_json, command=command,
