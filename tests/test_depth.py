@@ -175,3 +175,17 @@ def test_first_k_takes_passing_rows_in_order_and_overflow_is_flagged(suburban_en
     overflowed = [bool(depth.cull(small, jnp.asarray(xy, jnp.float32), jnp.float32(0.3), CAM)[1])
                   for xy in ((0.0, 0.0), (40.0, -30.0), (-60.0, 70.0), (90.0, 10.0))]
     assert any(overflowed)
+
+
+def test_surface_distance_batched_matches_pointwise(urban_env):
+    """The batched host-side distance (goal tables, random starts) equals the point-by-point one."""
+    rng = np.random.default_rng(11)
+    pts = np.concatenate([rng.uniform(-150, 150, (300, 2)), rng.uniform(0, 60, (300, 1))], 1)
+    batched = depth.surface_distance_np(urban_env._arrays, pts)
+    assert batched.shape == (300,)
+    for p, d in zip(pts[:40], batched[:40]):
+        arrays = urban_env._arrays
+        ref = min(float(np.min(depth._sdf_np(k, np.einsum("nji,nj->ni", a["mat"], p - a["pos"]), a["size"])))
+                  for k, a in arrays.items() if len(a["pos"]))
+        assert d == pytest.approx(ref, abs=1e-9)
+    assert (batched < 0).any() and (batched > 10).any(), "points inside and far from buildings"

@@ -147,3 +147,46 @@ def test_tiled_layouts_start_goal_bounds_and_depth():
 def test_layouts_must_be_positive():
     with pytest.raises(SceneError, match="layouts"):
         make_env("suburban", layouts=0)
+
+
+def test_random_starts_are_clear_at_rest_near_and_facing_obstacles():
+    """Training's random starts: at rest, clear of obstacles but within ``start_clearance_max``
+    of one and facing it, within 120 m of the goal, with a depth grid and goal distance that
+    match the pose; ``fixed_start`` (what evaluations fly) starts at the centre again."""
+    env = make_env("suburban", random_start_prob=1.0, start_table=64, heading_table=72, goal_table=360,
+                   start_clearance_max=8.0, start_facing_obstacle=True)
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 64))
+    xy = np.asarray(s.pipeline_state.qpos[:, :2])
+    moved = np.linalg.norm(xy, axis=1) > 1e-3
+    assert 0.2 < moved.mean() < 1.0, "some starts random, the rest at the centre when no candidate suits"
+    assert np.all(np.asarray(s.pipeline_state.qvel) == 0.0)
+    clear = jax.vmap(lambda p: depth.nearest_obstacle(env.tables, jnp.concatenate([p, jnp.full((1,), 20.0)])))
+    d_obs = np.asarray(clear(jnp.asarray(xy[moved])))
+    assert np.all((d_obs >= 3.0 - 1e-3) & (d_obs <= 8.0 + 1e-3))
+    yaw = np.asarray(s.pipeline_state.qpos[moved, 2])
+    ahead = xy[moved] + 0.5 * np.stack([np.cos(yaw), np.sin(yaw)], 1)
+    assert np.all(np.asarray(clear(jnp.asarray(ahead, jnp.float32))) < d_obs), "each faces its obstacle"
+    d_goal = np.linalg.norm(np.asarray(s.info["goal"]) - xy, axis=1)
+    assert np.all((d_goal[moved] <= 120.0 + 1e-3) & (d_goal[moved] >= 13.0 - 1e-3))
+    np.testing.assert_allclose(np.asarray(s.info["d_prev"]), np.where(moved, d_goal, 120.0), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(s.obs[:, features.IDX_DISTANCE]), d_goal / 120.0, rtol=1e-5)
+    fresh = jax.vmap(lambda p, y: env.depth_features(p, y)[0])(s.pipeline_state.qpos[:, :2], s.pipeline_state.qpos[:, 2])
+    np.testing.assert_allclose(np.asarray(s.obs[:, :25]), np.asarray(fresh), atol=1e-4)  # 2 mm, float32
+    # Mostly an obstacle within 10 m is in view (not when the nearest surface is a roof or a
+    # pole top below the camera's field of view).
+    assert (np.asarray(s.obs[moved, :25]).max(axis=1) > 0.5).mean() > 0.8
+    s0 = jax.jit(jax.vmap(env.fixed_start().reset))(jax.random.split(jax.random.PRNGKey(3), 16))
+    np.testing.assert_allclose(np.asarray(s0.pipeline_state.qpos[:, :2]), 0.0)
+    assert env.config.random_start_prob == 1.0, "fixed_start leaves the training env alone"
+
+
+def test_paper_start_keeps_its_episodes(suburban_env):
+    """random_start_prob 0 (the default) draws the same goals and headings as before random
+    starts existed: the evaluation tables stay reproducible."""
+    s = suburban_env.reset(jax.random.PRNGKey(0))
+    k, k_goal, k_head = jax.random.split(jax.random.PRNGKey(0), 3)
+    b = suburban_env.goal_table[0, jax.random.randint(k_goal, (), 0, suburban_env.goal_counts[0])]
+    np.testing.assert_allclose(np.asarray(s.info["goal"]), 120.0 * np.array([math.cos(b), math.sin(b)]), atol=1e-4)
+    h = jax.random.randint(k_head, (), 0, suburban_env.start_headings.shape[0])
+    assert float(s.pipeline_state.qpos[2]) == float(suburban_env.start_headings[h])
+    assert np.array_equal(np.asarray(s.info["rng"]), np.asarray(k))

@@ -82,7 +82,7 @@ class NanAfter(PointToTarget):
 
 
 def test_nan_guard_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(train, "make_environment", lambda name, layouts=1: NanAfter(nan_from=25))  # NaN in call 3
+    monkeypatch.setattr(train, "make_environment", lambda name, *args: NanAfter(nan_from=25))  # NaN in call 3
     argv = ["--env", "toy", "--runs-dir", str(tmp_path), "--name", "nan", "--total-env-steps", "800", *_flags(SMALL)]
     assert train.main(argv) == 1
     err = capsys.readouterr().err.strip().splitlines()

@@ -203,15 +203,27 @@ def obstacle_arrays(model) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def surface_distance_np(arrays: dict[str, dict[str, np.ndarray]], point) -> float:
-    """Exact distance (host side, numpy) from ``point`` to the nearest obstacle surface."""
+def surface_distance_np(arrays: dict[str, dict[str, np.ndarray]], point):
+    """Exact distance (host side, numpy) from ``point`` to the nearest obstacle surface.
+
+    ``point`` (3,) gives a float; points (M, 3) give (M,) distances, in chunks of 256, each
+    evaluating only the geoms whose bounding sphere can hold a chunk point's nearest surface."""
     p = np.asarray(point, np.float64)
-    best = np.inf
-    for kind, a in arrays.items():
-        if len(a["pos"]) == 0:
-            continue
-        local = np.einsum("nji,nj->ni", a["mat"], p - a["pos"])
-        best = min(best, float(np.min(_sdf_np(kind, local, a["size"]))))
+    if p.ndim == 1:
+        return float(surface_distance_np(arrays, p[None])[0])
+    kinds = [(k, a) for k, a in arrays.items() if len(a["pos"])]
+    best = np.full(len(p), np.inf)
+    for start in range(0, len(p), 256):
+        chunk = p[start:start + 256]
+        centre = {k: np.linalg.norm(chunk[:, None, :] - a["pos"][None], axis=-1) for k, a in kinds}  # (m, n)
+        upper = np.min([np.min(centre[k] + a["radius"], axis=1) for k, a in kinds], axis=0)  # (m,)
+        out = best[start:start + 256]
+        for kind, a in kinds:
+            keep = np.nonzero(np.any(centre[kind] - a["radius"] <= upper[:, None], axis=0))[0]
+            diff = chunk[:, None, :] - a["pos"][keep][None]  # (m, n, 3); local = mat^T diff per geom
+            local = sum(diff[..., j, None] * a["mat"][keep][None, :, j, :] for j in range(3))
+            sdf = _sdf_np(kind, local.reshape(-1, 3), np.tile(a["size"][keep], (len(chunk), 1)))
+            out[:] = np.minimum(out, sdf.reshape(len(chunk), -1).min(axis=1, initial=np.inf))
     return best
 
 

@@ -29,6 +29,7 @@ world (see :func:`xuav_jax.scenes.layout.tiled`); each episode starts at a rando
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import os
@@ -69,6 +70,20 @@ class EnvConfig:
     """start headings tabulated for cheap resets (0.25 deg apart)"""
     goal_table: int = 3600
     """goal bearings tested for clearance (0.1 deg apart)"""
+    random_start_prob: float = 0.0
+    """probability that an episode starts at rest at a random clear spot of its workspace, within
+    ``goal_distance`` of its goal and facing a random way, instead of at the centre (0 = the
+    paper's start, always used for evaluation; training uses it to see the UAV at rest beside
+    obstacles, which the centre start, 10 m from any obstacle, never shows)"""
+    start_table: int = 2048
+    """random start poses tabulated per workspace (with their depth grids) when
+    ``random_start_prob`` > 0"""
+    start_clearance: float = 3.0
+    """metres: a random start is at least this far from every obstacle surface"""
+    start_clearance_max: float = math.inf
+    """metres: and at most this far from the nearest one (inf: anywhere; a few metres: beside an obstacle)"""
+    start_facing_obstacle: bool = False
+    """random starts face their nearest obstacle (within +-45 deg) instead of a random way"""
     camera: depth.CameraConfig = depth.CameraConfig()
     """depth camera settings"""
     reward: reward.RewardConfig = reward.RewardConfig()
@@ -157,11 +172,9 @@ class NavEnv(Env):
         bearings = np.arange(config.goal_table) * 2 * np.pi / config.goal_table
         per_tile = []
         for cx, cy in centres:
-            ok = np.asarray([
-                depth.surface_distance_np(self._arrays, (cx + config.goal_distance * math.cos(b),
-                                                         cy + config.goal_distance * math.sin(b), FLIGHT_ALTITUDE)) >= GOAL_CLEARANCE
-                for b in bearings
-            ])
+            points = np.stack([cx + config.goal_distance * np.cos(bearings), cy + config.goal_distance * np.sin(bearings),
+                               np.full_like(bearings, FLIGHT_ALTITUDE)], -1)
+            ok = depth.surface_distance_np(self._arrays, points) >= GOAL_CLEARANCE
             if not ok.any():
                 raise SceneError("no goal bearing clears the obstacles; the scene is unusable")
             per_tile.append(bearings[ok])
@@ -178,6 +191,52 @@ class NavEnv(Env):
             depth.planar_depth(self.tables, depth.cast(self.tables, c, y, cam)[0], cam), cam)
         table_at = jax.jit(lambda c: jax.lax.map(lambda y: grid_at(c, y), self.start_headings, batch_size=64))
         self.start_depth = jnp.stack([table_at(c) for c in self.centres])
+        if not 0.0 <= config.random_start_prob <= 1.0:
+            raise ValueError(f"random_start_prob must be in [0, 1], got {config.random_start_prob}")
+        if config.random_start_prob > 0:
+            self._build_random_starts(centres, grid_at)
+
+    def _build_random_starts(self, centres, grid_at) -> None:
+        """Tabulate ``start_table`` random start poses per workspace (position, heading, depth grid):
+        uniform over the workspace less a 20 m border, between ``start_clearance`` and
+        ``start_clearance_max`` from the nearest obstacle surface at flight altitude."""
+        cfg = self.config
+        rng = np.random.default_rng(12345)
+        half = WORKSPACE_HALF - 20.0
+        # Exact within the camera's reach (> start_clearance), and fast: the culling grid's cells.
+        at_altitude = lambda q: jnp.concatenate([q, jnp.full((1,), FLIGHT_ALTITUDE, jnp.float32)])  # noqa: E731
+        clearance = jax.jit(jax.vmap(lambda q: depth.nearest_obstacle(self.tables, at_altitude(q))))
+        away = jax.jit(jax.vmap(jax.grad(lambda q: depth.nearest_obstacle(self.tables, at_altitude(q)))))
+        xys, yaws = [], []
+        for cx, cy in centres:
+            found = np.zeros((0, 2))
+            for _ in range(200):
+                if len(found) >= cfg.start_table:
+                    break
+                p = rng.uniform(-half, half, size=(2 * cfg.start_table, 2)) + (cx, cy)
+                d = np.asarray(clearance(jnp.asarray(p, jnp.float32)))
+                found = np.concatenate([found, p[(d >= cfg.start_clearance) & (d <= cfg.start_clearance_max)]])[: cfg.start_table]
+            if len(found) < cfg.start_table:
+                raise SceneError("too few clear random start positions; the scene is unusable")
+            yaw = rng.uniform(-np.pi, np.pi, size=cfg.start_table)
+            if cfg.start_facing_obstacle:  # -grad d points at the nearest surface
+                g = np.asarray(away(jnp.asarray(found, jnp.float32)))
+                yaw = np.arctan2(-g[:, 1], -g[:, 0]) + rng.uniform(-np.pi / 4, np.pi / 4, size=cfg.start_table)
+            xys.append(found)
+            yaws.append(np.arctan2(np.sin(yaw), np.cos(yaw)))
+        self.random_start_xy = jnp.asarray(np.stack(xys), jnp.float32)  # (T, N, 2)
+        self.random_start_yaw = jnp.asarray(np.stack(yaws), jnp.float32)  # (T, N)
+        grids = jax.jit(lambda xy, yaw: jax.lax.map(lambda a: grid_at(a[0], a[1]), (xy, yaw), batch_size=64))
+        self.random_start_depth = jnp.stack([grids(xy, yaw) for xy, yaw in zip(self.random_start_xy, self.random_start_yaw)])
+
+    def fixed_start(self) -> "NavEnv":
+        """This env with the paper's centre start (``random_start_prob`` 0), sharing every table:
+        what evaluations fly when training uses random starts."""
+        if self.config.random_start_prob == 0:
+            return self
+        env = copy.copy(self)
+        env.config = dataclasses.replace(self.config, random_start_prob=0.0)
+        return env
 
     # ------------------------------------------------------------------ Env interface
     @property
@@ -243,8 +302,9 @@ class NavEnv(Env):
 
     # ------------------------------------------------------------------ reset / step
     def reset(self, rng: jax.Array) -> State:
-        """A new episode: start at a workspace centre (the origin, or a random layout's centre
-        when tiled), random heading, random goal 120 m away."""
+        """A new episode: start at rest at a workspace centre (the origin, or a random layout's
+        centre when tiled), random heading, random goal 120 m away; with ``random_start_prob``,
+        sometimes at a random clear spot instead (see :meth:`_random_start`)."""
         if self.centres.shape[0] == 1:  # one workspace: the key stream of a plain scene
             rng, k_goal, k_head = jax.random.split(rng, 3)
             tile = jnp.zeros((), jnp.int32)
@@ -252,22 +312,26 @@ class NavEnv(Env):
             rng, k_goal, k_head, k_tile = jax.random.split(rng, 4)
             tile = jax.random.randint(k_tile, (), 0, self.centres.shape[0])
         b = self.goal_table[tile, jax.random.randint(k_goal, (), 0, self.goal_counts[tile])]
-        xy = self.centres[tile]
-        goal = xy + self.config.goal_distance * jnp.stack([jnp.cos(b), jnp.sin(b)])
+        centre = self.centres[tile]
+        goal = centre + self.config.goal_distance * jnp.stack([jnp.cos(b), jnp.sin(b)])
         h = jax.random.randint(k_head, (), 0, self.start_headings.shape[0])
-        yaw = self.start_headings[h]
+        d0 = jnp.asarray(self.config.goal_distance, jnp.float32)
+        xy, yaw, depth0 = centre, self.start_headings[h], self.start_depth[tile, h]
+        if self.config.random_start_prob > 0:  # static: the paper's start keeps its key stream
+            rng, k_use, k_idx = jax.random.split(rng, 3)
+            xy, yaw, depth0, d0 = self._random_start(k_use, k_idx, tile, goal, (xy, yaw, depth0, d0))
         data = self._data0.replace(
             qpos=jnp.concatenate([xy, yaw[None]]).astype(jnp.float32),
             qvel=jnp.zeros(3, jnp.float32),
             ctrl=jnp.zeros(3, jnp.float32),
         )
-        obs = self.observation(self.start_depth[tile, h], xy, yaw, data.qvel, goal)
+        obs = self.observation(depth0, xy, yaw, data.qvel, goal)
         zero = jnp.zeros((), jnp.float32)
         info = {
             "rng": rng,
             "goal": goal.astype(jnp.float32),
-            "origin": xy.astype(jnp.float32),
-            "d_prev": jnp.asarray(self.config.goal_distance, jnp.float32),
+            "origin": centre.astype(jnp.float32),
+            "d_prev": d0,
             "steps": jnp.zeros((), jnp.int32),
             "episode_return": zero,
             "truncation": zero,
@@ -277,6 +341,21 @@ class NavEnv(Env):
         metrics = {k: zero for k in ("success", "crash", "out_of_bounds", "time_limit",
                                       "episode_return", "episode_length", "overflow", "d_obs")}
         return State(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
+
+    def _random_start(self, k_use, k_idx, tile, goal, centre_start):
+        """With probability ``random_start_prob``, one of 4 random tabulated starts that lies
+        between ``goal_radius`` + 10 m and ``goal_distance`` from the goal (the first that does;
+        the centre start ``centre_start`` = (xy, yaw, depth grid, goal distance) if none does)."""
+        cfg = self.config
+        idx = jax.random.randint(k_idx, (4,), 0, self.random_start_xy.shape[1])
+        cand = self.random_start_xy[tile, idx]
+        dist = jnp.linalg.norm(goal - cand, axis=-1)
+        ok = (dist <= cfg.goal_distance) & (dist >= cfg.goal_radius + 10.0)
+        use = (jax.random.uniform(k_use) < cfg.random_start_prob) & ok.any()
+        j = idx[jnp.argmax(ok)]
+        chosen = (self.random_start_xy[tile, j], self.random_start_yaw[tile, j], self.random_start_depth[tile, j],
+                  dist[jnp.argmax(ok)].astype(jnp.float32))
+        return tuple(jnp.where(use, a, b) for a, b in zip(chosen, centre_start))
 
     def physics(self, data, action: jax.Array):
         """The ``substeps`` MJX steps of one control step for ``action`` in [-1, 1] (see the module docstring)."""

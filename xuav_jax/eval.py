@@ -76,8 +76,11 @@ def load_policy_fn(policy: str, checkpoint: str | None):
 
 def evaluate(scene: str, episodes: int, seed: int, scene_seed: int | None, policy: str,
              checkpoint: str | None, out_dir: Path, quiet: bool = False, plot: bool = True,
-             devices: int | None = 1) -> dict:
+             devices: int | None = 1, env_overrides: dict | None = None) -> dict:
     """Run the episodes, write table/recording/figure under ``out_dir``; returns the row.
+
+    ``env_overrides``: :class:`xuav_jax.env.EnvConfig` fields to change (experiments only, e.g.
+    ``random_start_prob``; the table's command uses the defaults).
 
     ``devices``: split the episodes over this many local devices (``None``: all); episode
     ``k`` keeps its index and results, whatever the count.
@@ -89,7 +92,7 @@ def evaluate(scene: str, episodes: int, seed: int, scene_seed: int | None, polic
     from xuav_jax.rollout import outcome_counts, run_episodes
 
     policy_fn, desc = load_policy_fn(policy, checkpoint)
-    env = make_env(scene, scene_seed)
+    env = make_env(scene, scene_seed, **(env_overrides or {}))
     jitted = jax.jit(policy_fn)
     bar = tqdm(total=episodes, desc=f"{scene} {policy}", unit="ep", disable=quiet, leave=False)
 
@@ -108,6 +111,8 @@ def evaluate(scene: str, episodes: int, seed: int, scene_seed: int | None, polic
         "label": label, "scene": scene, "scene_seed": scene_seed, "episodes": episodes, "seed": seed,
         "counts": counts, "success_rate": counts["success"] / episodes, "seconds": round(seconds, 2), **desc,
     }
+    if env_overrides:
+        row["env_overrides"] = dict(env_overrides)
     out_dir.mkdir(parents=True, exist_ok=True)
     tag = "" if policy == "sac" else f"_{policy}"
     (out_dir / f"table{tag}.json").write_text(json.dumps(row, indent=2) + "\n")

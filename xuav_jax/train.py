@@ -104,8 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def make_environment(name: str, layouts: int = 1):
-    """The env named on the command line (the navigation env is imported lazily)."""
+def make_environment(name: str, layouts: int = 1, random_start_prob: float = 0.0, random_start_near: float = 0.0):
+    """The env named on the command line (the navigation env is imported lazily); the random
+    starts as :class:`xuav_jax.sac.config.TrainConfig` describes them."""
     if name == "toy":
         from xuav_jax.sac.toy import PointToTarget
 
@@ -116,7 +117,8 @@ def make_environment(name: str, layouts: int = 1):
         if e.name != "xuav_jax.env":
             raise
         raise UsageError("the navigation environment xuav_jax.env is not available in this checkout; use --env toy") from None
-    return make_env(name, layouts=layouts)
+    near = {"start_clearance_max": random_start_near, "start_facing_obstacle": True} if random_start_near > 0 else {}
+    return make_env(name, layouts=layouts, random_start_prob=random_start_prob, **near)
 
 
 def _check_writable(run_dir: Path) -> None:
@@ -285,6 +287,8 @@ def run_training(
         if card.get("env_steps", 0) <= env_steps:
             best = {"env_steps": card["env_steps"], "success_rate": card["selection_success_rate"], "params": params}
     wall0 = wall_clock
+    # Evaluations start where the paper's do (the workspace centre), whatever training does.
+    eval_env = env.fixed_start() if hasattr(env, "fixed_start") else env
     selection_name = getattr(select_env or env, "scene_name", env_name)
     if select_env is not None and config.select_scene_seeds:
         selection_name += f" (scene seeds {', '.join(str(x) for x in config.select_scene_seeds)})"
@@ -352,7 +356,7 @@ def run_training(
                 if config.eval_every_s > 0 and (now - t_last_eval >= config.eval_every_s
                                                 or env_steps >= config.total_env_steps
                                                 or (config.time_budget_s > 0 and wall_clock >= config.time_budget_s)):
-                    point = _evaluate_during(select_env or env, trainer, ts, config, env_steps, wall_clock)
+                    point = _evaluate_during(select_env or eval_env, trainer, ts, config, env_steps, wall_clock)
                     t_last_eval = time.perf_counter()
                     t_prev = t_last_eval  # keep steps/s about training; the wall clock includes evaluations
                     wall_clock = wall0 + (t_last_eval - t_start)
@@ -385,7 +389,7 @@ def run_training(
     final = None
     if config.eval_episodes > 0:
         key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 0x5EED)  # same episodes on every call
-        final = evaluate_policy(env, policy_apply, policy_params, config.eval_episodes, key)
+        final = evaluate_policy(eval_env, policy_apply, policy_params, config.eval_episodes, key)
     final_success = None if final is None else final["success_rate"]
     chosen_steps = env_steps if best is None else int(best["env_steps"])
     card = {"env": env_name, "env_steps": chosen_steps, "final_success_rate": final_success}
@@ -505,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
             _check_writable(run_dir)
         if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
             raise UsageError(f"--result-json {args.result_json}: its folder does not exist")
-        env = make_environment(env_name, config.layouts)
+        env = make_environment(env_name, config.layouts, config.random_start_prob, config.random_start_near)
         if env_name == "toy" and "select_scene_seeds" in vars(args):
             raise UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
         select_env = None
