@@ -190,3 +190,26 @@ def test_paper_start_keeps_its_episodes(suburban_env):
     h = jax.random.randint(k_head, (), 0, suburban_env.start_headings.shape[0])
     assert float(s.pipeline_state.qpos[2]) == float(suburban_env.start_headings[h])
     assert np.array_equal(np.asarray(s.info["rng"]), np.asarray(k))
+
+
+def test_near_goal_starts_are_clear_at_rest_a_few_metres_from_a_table_goal():
+    """near_goal_start_prob: the last metres of a flight, from rest, with the start's own goal."""
+    env = make_env("suburban", near_goal_start_prob=0.5, start_table=64, heading_table=72, goal_table=360)
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(4), 64))
+    xy, goal = np.asarray(s.pipeline_state.qpos[:, :2]), np.asarray(s.info["goal"])
+    near = np.linalg.norm(xy, axis=1) > 1e-3
+    assert 0.25 < near.mean() < 0.75
+    np.testing.assert_allclose(np.linalg.norm(goal, axis=1), 120.0, atol=1e-3)  # goals 120 m from the centre
+    bearings = np.arctan2(goal[:, 1], goal[:, 0]) % (2 * np.pi)
+    table = np.asarray(env.goal_table[0, : int(env.goal_counts[0])])
+    assert np.all(np.min(np.abs(bearings[:, None] - table[None]), axis=1) < 1e-4), "goals from the goal table"
+    d_goal = np.linalg.norm(goal - xy, axis=1)
+    assert np.all((d_goal[near] >= 4.0 - 1e-3) & (d_goal[near] <= 16.0 + 1e-3))
+    np.testing.assert_allclose(np.asarray(s.info["d_prev"]), np.where(near, d_goal, 120.0), rtol=1e-5)
+    assert np.all(np.asarray(s.pipeline_state.qvel) == 0.0)
+    clear = jax.vmap(lambda p: depth.nearest_obstacle(env.tables, jnp.concatenate([p, jnp.full((1,), 20.0)])))
+    assert np.all(np.asarray(clear(jnp.asarray(xy[near]))) >= 3.0 - 1e-3)
+    fresh = jax.vmap(lambda p, y: env.depth_features(p, y)[0])(s.pipeline_state.qpos[:, :2], s.pipeline_state.qpos[:, 2])
+    np.testing.assert_allclose(np.asarray(s.obs[:, :25]), np.asarray(fresh), atol=1e-4)
+    s0 = jax.jit(jax.vmap(env.fixed_start().reset))(jax.random.split(jax.random.PRNGKey(4), 8))
+    np.testing.assert_allclose(np.asarray(s0.pipeline_state.qpos[:, :2]), 0.0)

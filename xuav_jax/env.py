@@ -84,6 +84,13 @@ class EnvConfig:
     """metres: and at most this far from the nearest one (inf: anywhere; a few metres: beside an obstacle)"""
     start_facing_obstacle: bool = False
     """random starts face their nearest obstacle (within +-45 deg) instead of a random way"""
+    near_goal_start_prob: float = 0.0
+    """probability that an episode starts at rest, facing a random way, at a clear spot 1 to
+    ``1 + near_goal_reach`` metres beyond ``goal_radius`` from its goal (a goal of the goal table):
+    the last metres of a flight, which the centre start only ever reaches at speed (0 = never;
+    evaluations always use 0)"""
+    near_goal_reach: float = 12.0
+    """metres: how far beyond ``goal_radius + 1`` a near-goal start may lie"""
     camera: depth.CameraConfig = depth.CameraConfig()
     """depth camera settings"""
     reward: reward.RewardConfig = reward.RewardConfig()
@@ -195,6 +202,49 @@ class NavEnv(Env):
             raise ValueError(f"random_start_prob must be in [0, 1], got {config.random_start_prob}")
         if config.random_start_prob > 0:
             self._build_random_starts(centres, grid_at)
+        if not 0.0 <= config.near_goal_start_prob <= 1.0:
+            raise ValueError(f"near_goal_start_prob must be in [0, 1], got {config.near_goal_start_prob}")
+        if config.near_goal_start_prob > 0:
+            self._build_near_goal_starts(centres, grid_at)
+
+    def _clearance_fn(self):
+        """jit(vmap): (M, 2) planar positions -> distance at flight altitude to the nearest
+        obstacle surface (exact within the camera's reach, from the culling grid's cells)."""
+        at_altitude = lambda q: jnp.concatenate([q, jnp.full((1,), FLIGHT_ALTITUDE, jnp.float32)])  # noqa: E731
+        return jax.jit(jax.vmap(lambda q: depth.nearest_obstacle(self.tables, at_altitude(q))))
+
+    def _build_near_goal_starts(self, centres, grid_at) -> None:
+        """Tabulate ``start_table`` near-goal starts per workspace: a goal of the goal table, a
+        position 1 to ``1 + near_goal_reach`` m beyond ``goal_radius`` from it, at least
+        ``start_clearance`` from every obstacle and 5 m inside the workspace, a random heading."""
+        cfg = self.config
+        rng = np.random.default_rng(54321)
+        clearance = self._clearance_fn()
+        out = {"xy": [], "goal": [], "yaw": []}
+        for t, (cx, cy) in enumerate(centres):
+            count = int(self.goal_counts[t])
+            bearings = np.asarray(self.goal_table[t, :count], np.float64)
+            xy, goal = np.zeros((0, 2)), np.zeros((0, 2))
+            for _ in range(200):
+                if len(xy) >= cfg.start_table:
+                    break
+                b = bearings[rng.integers(0, count, 2 * cfg.start_table)]
+                g = np.stack([cx + cfg.goal_distance * np.cos(b), cy + cfg.goal_distance * np.sin(b)], 1)
+                r = cfg.goal_radius + 1.0 + cfg.near_goal_reach * rng.uniform(size=len(b))
+                phi = rng.uniform(-np.pi, np.pi, len(b))
+                p = g + r[:, None] * np.stack([np.cos(phi), np.sin(phi)], 1)
+                d = np.asarray(clearance(jnp.asarray(p, jnp.float32)))
+                ok = (d >= cfg.start_clearance) & np.all(np.abs(p - (cx, cy)) <= WORKSPACE_HALF - 5.0, axis=1)
+                xy, goal = np.concatenate([xy, p[ok]])[: cfg.start_table], np.concatenate([goal, g[ok]])[: cfg.start_table]
+            if len(xy) < cfg.start_table:
+                raise SceneError("too few clear near-goal start positions; the scene is unusable")
+            out["xy"].append(xy)
+            out["goal"].append(goal)
+            out["yaw"].append(rng.uniform(-np.pi, np.pi, cfg.start_table))
+        self.near_goal_xy, self.near_goal_goal, self.near_goal_yaw = (
+            jnp.asarray(np.stack(out[k]), jnp.float32) for k in ("xy", "goal", "yaw"))  # (T, N, 2), (T, N, 2), (T, N)
+        grids = jax.jit(lambda xy, yaw: jax.lax.map(lambda a: grid_at(a[0], a[1]), (xy, yaw), batch_size=64))
+        self.near_goal_depth = jnp.stack([grids(xy, yaw) for xy, yaw in zip(self.near_goal_xy, self.near_goal_yaw)])
 
     def _build_random_starts(self, centres, grid_at) -> None:
         """Tabulate ``start_table`` random start poses per workspace (position, heading, depth grid):
@@ -203,9 +253,8 @@ class NavEnv(Env):
         cfg = self.config
         rng = np.random.default_rng(12345)
         half = WORKSPACE_HALF - 20.0
-        # Exact within the camera's reach (> start_clearance), and fast: the culling grid's cells.
         at_altitude = lambda q: jnp.concatenate([q, jnp.full((1,), FLIGHT_ALTITUDE, jnp.float32)])  # noqa: E731
-        clearance = jax.jit(jax.vmap(lambda q: depth.nearest_obstacle(self.tables, at_altitude(q))))
+        clearance = self._clearance_fn()
         away = jax.jit(jax.vmap(jax.grad(lambda q: depth.nearest_obstacle(self.tables, at_altitude(q)))))
         xys, yaws = [], []
         for cx, cy in centres:
@@ -230,12 +279,13 @@ class NavEnv(Env):
         self.random_start_depth = jnp.stack([grids(xy, yaw) for xy, yaw in zip(self.random_start_xy, self.random_start_yaw)])
 
     def fixed_start(self) -> "NavEnv":
-        """This env with the paper's centre start (``random_start_prob`` 0), sharing every table:
-        what evaluations fly when training uses random starts."""
-        if self.config.random_start_prob == 0:
+        """This env with the paper's centre start (``random_start_prob`` and
+        ``near_goal_start_prob`` 0), sharing every table: what evaluations fly when training
+        uses other starts."""
+        if self.config.random_start_prob == 0 and self.config.near_goal_start_prob == 0:
             return self
         env = copy.copy(self)
-        env.config = dataclasses.replace(self.config, random_start_prob=0.0)
+        env.config = dataclasses.replace(self.config, random_start_prob=0.0, near_goal_start_prob=0.0)
         return env
 
     # ------------------------------------------------------------------ Env interface
@@ -304,7 +354,8 @@ class NavEnv(Env):
     def reset(self, rng: jax.Array) -> State:
         """A new episode: start at rest at a workspace centre (the origin, or a random layout's
         centre when tiled), random heading, random goal 120 m away; with ``random_start_prob``,
-        sometimes at a random clear spot instead (see :meth:`_random_start`)."""
+        sometimes at a random clear spot instead (see :meth:`_random_start`), and with
+        ``near_goal_start_prob`` sometimes a few metres from a goal (see ``near_goal_start_prob``)."""
         if self.centres.shape[0] == 1:  # one workspace: the key stream of a plain scene
             rng, k_goal, k_head = jax.random.split(rng, 3)
             tile = jnp.zeros((), jnp.int32)
@@ -320,6 +371,13 @@ class NavEnv(Env):
         if self.config.random_start_prob > 0:  # static: the paper's start keeps its key stream
             rng, k_use, k_idx = jax.random.split(rng, 3)
             xy, yaw, depth0, d0 = self._random_start(k_use, k_idx, tile, goal, (xy, yaw, depth0, d0))
+        if self.config.near_goal_start_prob > 0:
+            rng, k_use, k_idx = jax.random.split(rng, 3)
+            use = jax.random.uniform(k_use) < self.config.near_goal_start_prob
+            j = jax.random.randint(k_idx, (), 0, self.near_goal_xy.shape[1])
+            near = (self.near_goal_xy[tile, j], self.near_goal_yaw[tile, j], self.near_goal_depth[tile, j], self.near_goal_goal[tile, j])
+            xy, yaw, depth0, goal = (jnp.where(use, a, b) for a, b in zip(near, (xy, yaw, depth0, goal)))
+            d0 = jnp.where(use, jnp.linalg.norm(goal - xy), d0).astype(jnp.float32)
         data = self._data0.replace(
             qpos=jnp.concatenate([xy, yaw[None]]).astype(jnp.float32),
             qvel=jnp.zeros(3, jnp.float32),

@@ -104,9 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def make_environment(name: str, layouts: int = 1, random_start_prob: float = 0.0, random_start_near: float = 0.0):
-    """The env named on the command line (the navigation env is imported lazily); the random
-    starts as :class:`xuav_jax.sac.config.TrainConfig` describes them."""
+def make_environment(name: str, config: "cfg.TrainConfig | None" = None):
+    """The env named on the command line (the navigation env is imported lazily), with the
+    layouts and starts of ``config`` (see :class:`xuav_jax.sac.config.TrainConfig`)."""
+    config = config or cfg.TrainConfig()
     if name == "toy":
         from xuav_jax.sac.toy import PointToTarget
 
@@ -117,8 +118,9 @@ def make_environment(name: str, layouts: int = 1, random_start_prob: float = 0.0
         if e.name != "xuav_jax.env":
             raise
         raise UsageError("the navigation environment xuav_jax.env is not available in this checkout; use --env toy") from None
-    near = {"start_clearance_max": random_start_near, "start_facing_obstacle": True} if random_start_near > 0 else {}
-    return make_env(name, layouts=layouts, random_start_prob=random_start_prob, **near)
+    near = {"start_clearance_max": config.random_start_near, "start_facing_obstacle": True} if config.random_start_near > 0 else {}
+    return make_env(name, layouts=config.layouts, random_start_prob=config.random_start_prob,
+                    near_goal_start_prob=config.near_goal_start_prob, **near)
 
 
 def _check_writable(run_dir: Path) -> None:
@@ -509,7 +511,7 @@ def main(argv: list[str] | None = None) -> int:
             _check_writable(run_dir)
         if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
             raise UsageError(f"--result-json {args.result_json}: its folder does not exist")
-        env = make_environment(env_name, config.layouts, config.random_start_prob, config.random_start_near)
+        env = make_environment(env_name, config)
         if env_name == "toy" and "select_scene_seeds" in vars(args):
             raise UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
         select_env = None

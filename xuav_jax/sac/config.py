@@ -60,6 +60,7 @@ class TrainConfig:
     eval_during_episodes: int = _field(100, "episodes per evaluation during training (seeds distinct from the final evaluation's)")
     random_start_prob: float = _field(0.0, "probability that a training episode starts at rest at a random clear spot within 120 m of its goal instead of the workspace centre (the evaluations always start at the centre)")
     random_start_near: float = _field(0.0, "if > 0, random starts lie within this many metres of an obstacle surface (and at least 3 m) and face it, within 45 deg; 0 = anywhere clear, facing a random way")
+    near_goal_start_prob: float = _field(0.0, "probability that a training episode starts at rest 4-16 m from its goal (a clear spot, a random heading), the last metres of a flight that centre starts only reach at speed (the evaluations always start at the centre)")
     select_scene_seeds: tuple[int, ...] = _field((), "the evaluations during training fly these generated layouts of the training scene (scene seeds, tiled; validation layouts no result table reports) instead of the training env; empty = the training env; unused without eval_every_s or on the toy env")
     sac: SACConfig = dataclasses.field(default_factory=SACConfig, metadata={"doc": "algorithm hyperparameters"})
 
@@ -171,6 +172,7 @@ def validate(config: TrainConfig) -> None:
         (c.updates_per_iteration >= 1, "updates_per_iteration must be >= 1"),
         (c.layouts >= 1, "layouts must be >= 1"),
         (0.0 <= c.random_start_prob <= 1.0, "random_start_prob must be in [0, 1]"),
+        (0.0 <= c.near_goal_start_prob <= 1.0, "near_goal_start_prob must be in [0, 1]"),
         (c.random_start_near == 0.0 or c.random_start_near > 3.0, "random_start_near must be 0 or > 3 (metres)"),
         (c.iterations_per_call >= 1, "iterations_per_call must be >= 1"),
         (c.replay_capacity >= c.num_envs, "replay_capacity must be >= num_envs"),
