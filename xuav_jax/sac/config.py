@@ -74,7 +74,10 @@ PRESETS: dict[str, TrainConfig] = {
     # suburban layouts instead of one lifted unseen layouts and the urban scene to 98%.  The
     # evaluations that pick the shipped policy fly validation layouts (suburban seeds 4-6,
     # which no result table reports), 300 episodes each time: picking on the training layouts
-    # did not predict the unseen ones (policy_selection.json).
+    # did not predict the unseen ones (policy_selection.json).  A fifth of the episodes start at
+    # rest 4-16 m from the goal: without them the policy had only ever reached the last metres
+    # at speed, and in the urban scene it stalled there beside tall buildings; with them two
+    # seeds out of two flew the urban rows at 98-100% (train_cpu_near_goal*.json).
     "cpu": TrainConfig(
         total_env_steps=20_000_000,
         time_budget_s=1500.0,
@@ -85,6 +88,7 @@ PRESETS: dict[str, TrainConfig] = {
         layouts=9,
         select_scene_seeds=(4, 5, 6),
         eval_during_episodes=300,
+        near_goal_start_prob=0.2,
         sac=SACConfig(critic_layer_norm=False),
     ),
     # One H100: updates, not envs, dominate, so many envs and big batches per update.  On D GPUs
