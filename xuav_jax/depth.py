@@ -86,14 +86,16 @@ class CameraConfig:
     """camera position ahead of the UAV's centre along its heading, metres"""
     grid_cell: float = 10.0
     """cell size of the static culling grid, metres"""
-    col_groups: int = 10
-    """vertical image strips culled separately (must divide the ray columns)"""
+    col_groups: int = 5
+    """vertical image strips culled separately (must divide the ray columns); 5 measured fastest
+    on the H100 (5.3M env-steps/s at 64k envs against 2.4M with 10, profile_step_h100.json)"""
     k_margin: int = 2
     """extra geoms per type cast beyond the sampled maximum that pass the view test"""
-    selection: str = "nearest"
+    selection: str = "first"
     """which K of a strip's passing candidates are cast: 'first' (in candidate-list order, by a
     prefix-sum compaction) or 'nearest' (``lax.top_k`` on the distance); the same set unless a
-    strip overflows K, and then 'nearest' keeps the closest"""
+    strip overflows K, and then 'nearest' keeps the closest; 'first' is 7% faster on the H100 at 5
+    strips and as fast on the CPU"""
 
     @property
     def cols(self) -> int:
