@@ -200,26 +200,28 @@ class NavEnv(Env):
         self.start_depth = jnp.stack([table_at(c) for c in self.centres])
         if not 0.0 <= config.random_start_prob <= 1.0:
             raise ValueError(f"random_start_prob must be in [0, 1], got {config.random_start_prob}")
+        # Depth grids of tabulated start poses (T tiles of N poses), one compilation for both tables.
+        pose_grids = jax.jit(lambda xy, yaw: jax.lax.map(lambda a: grid_at(a[0], a[1]), (xy, yaw), batch_size=64))
+        grids = lambda xy, yaw: jnp.stack([pose_grids(a, b) for a, b in zip(xy, yaw)])  # noqa: E731
         if config.random_start_prob > 0:
-            self._build_random_starts(centres, grid_at)
+            self._build_random_starts(centres, grids)
         if not 0.0 <= config.near_goal_start_prob <= 1.0:
             raise ValueError(f"near_goal_start_prob must be in [0, 1], got {config.near_goal_start_prob}")
         if config.near_goal_start_prob > 0:
-            self._build_near_goal_starts(centres, grid_at)
+            self._build_near_goal_starts(centres, grids)
 
-    def _clearance_fn(self):
-        """jit(vmap): (M, 2) planar positions -> distance at flight altitude to the nearest
-        obstacle surface (exact within the camera's reach, from the culling grid's cells)."""
-        at_altitude = lambda q: jnp.concatenate([q, jnp.full((1,), FLIGHT_ALTITUDE, jnp.float32)])  # noqa: E731
-        return jax.jit(jax.vmap(lambda q: depth.nearest_obstacle(self.tables, at_altitude(q))))
+    def _clearance(self, q: jax.Array) -> jax.Array:
+        """Distance from planar position ``q`` (2,) at flight altitude to the nearest obstacle
+        surface (exact within the camera's reach, from the culling grid's cells)."""
+        return depth.nearest_obstacle(self.tables, jnp.concatenate([q, jnp.full((1,), FLIGHT_ALTITUDE, jnp.float32)]))
 
-    def _build_near_goal_starts(self, centres, grid_at) -> None:
+    def _build_near_goal_starts(self, centres, grids) -> None:
         """Tabulate ``start_table`` near-goal starts per workspace: a goal of the goal table, a
         position 1 to ``1 + near_goal_reach`` m beyond ``goal_radius`` from it, at least
         ``start_clearance`` from every obstacle and 5 m inside the workspace, a random heading."""
         cfg = self.config
         rng = np.random.default_rng(54321)
-        clearance = self._clearance_fn()
+        clearance = jax.jit(jax.vmap(self._clearance))
         out = {"xy": [], "goal": [], "yaw": []}
         for t, (cx, cy) in enumerate(centres):
             count = int(self.goal_counts[t])
@@ -243,19 +245,17 @@ class NavEnv(Env):
             out["yaw"].append(rng.uniform(-np.pi, np.pi, cfg.start_table))
         self.near_goal_xy, self.near_goal_goal, self.near_goal_yaw = (
             jnp.asarray(np.stack(out[k]), jnp.float32) for k in ("xy", "goal", "yaw"))  # (T, N, 2), (T, N, 2), (T, N)
-        grids = jax.jit(lambda xy, yaw: jax.lax.map(lambda a: grid_at(a[0], a[1]), (xy, yaw), batch_size=64))
-        self.near_goal_depth = jnp.stack([grids(xy, yaw) for xy, yaw in zip(self.near_goal_xy, self.near_goal_yaw)])
+        self.near_goal_depth = grids(self.near_goal_xy, self.near_goal_yaw)  # (T, N, 25)
 
-    def _build_random_starts(self, centres, grid_at) -> None:
+    def _build_random_starts(self, centres, grids) -> None:
         """Tabulate ``start_table`` random start poses per workspace (position, heading, depth grid):
         uniform over the workspace less a 20 m border, between ``start_clearance`` and
         ``start_clearance_max`` from the nearest obstacle surface at flight altitude."""
         cfg = self.config
         rng = np.random.default_rng(12345)
         half = WORKSPACE_HALF - 20.0
-        at_altitude = lambda q: jnp.concatenate([q, jnp.full((1,), FLIGHT_ALTITUDE, jnp.float32)])  # noqa: E731
-        clearance = self._clearance_fn()
-        away = jax.jit(jax.vmap(jax.grad(lambda q: depth.nearest_obstacle(self.tables, at_altitude(q)))))
+        clearance = jax.jit(jax.vmap(self._clearance))
+        away = jax.jit(jax.vmap(jax.grad(self._clearance)))
         xys, yaws = [], []
         for cx, cy in centres:
             found = np.zeros((0, 2))
@@ -275,8 +275,7 @@ class NavEnv(Env):
             yaws.append(np.arctan2(np.sin(yaw), np.cos(yaw)))
         self.random_start_xy = jnp.asarray(np.stack(xys), jnp.float32)  # (T, N, 2)
         self.random_start_yaw = jnp.asarray(np.stack(yaws), jnp.float32)  # (T, N)
-        grids = jax.jit(lambda xy, yaw: jax.lax.map(lambda a: grid_at(a[0], a[1]), (xy, yaw), batch_size=64))
-        self.random_start_depth = jnp.stack([grids(xy, yaw) for xy, yaw in zip(self.random_start_xy, self.random_start_yaw)])
+        self.random_start_depth = grids(self.random_start_xy, self.random_start_yaw)  # (T, N, 25)
 
     def fixed_start(self) -> "NavEnv":
         """This env with the paper's centre start (``random_start_prob`` and
