@@ -1,6 +1,8 @@
 """SAC: losses against numpy, replay wraparound, learning the toy task, one compilation,
 checkpoint and policy round trips, the gpu preset."""
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -301,25 +303,35 @@ def test_gpu_preset_is_the_recipe_and_runs_one_iteration_on_cpu():
 
 
 def test_seeds_in_one_program_train_like_single_runs(tmp_path):
-    """vmap over seeds: seed s of the stacked run evaluates and picks like its own single run."""
-    from xuav_jax.sac.loop import run_training
-    from xuav_jax.sac.seeds import train_seeds
+    """One loop for any number of seeds: seed s of a two-seed run evaluates and picks like its
+    own one-seed run; killed once and resumed, the two-seed run ends with the same bytes."""
+    import signal
+
+    from xuav_jax.sac.loop import Interrupted, run_training
 
     config = tree.replace_by_name(TINY, num_envs=8, iterations_per_call=10, learning_starts=64, batch_size=32,
                                   total_env_steps=480, eval_every_steps=160, eval_during_episodes=8, eval_episodes=0,
                                   checkpoint_every_s=0.0, time_budget_s=0.0, actor_hidden=(16, 16), critic_hidden=(16, 16))
-    stacked = train_seeds(PointToTarget(), config, [0, 1], checkpoint=tmp_path / "seeds.msgpack")
+    stacked = run_training(PointToTarget(), config, tmp_path / "both", env_name="toy", seeds=[0, 1])
+    assert [r["seed"] for r in stacked["per_seed"]] == [0, 1]
     for i, s in enumerate((0, 1)):
         single = run_training(PointToTarget(), tree.replace_by_name(config, seed=s), tmp_path / f"s{s}", env_name="toy")
-        assert [e["success_rate"] for e in stacked["evals"][i]] == single["eval_curve"]["success_rate"]
-        assert stacked["best_steps"][i] == single["policy_env_steps"]
-    # a finished run resumes to the same answer without training again
-    again = train_seeds(PointToTarget(), config, [0, 1], checkpoint=tmp_path / "seeds.msgpack")
-    assert again["best_success"] == stacked["best_success"] and again["env_steps"] == 480
-    with pytest.raises(CheckpointError, match="another run"):
-        train_seeds(PointToTarget(), config, [0, 2], checkpoint=tmp_path / "seeds.msgpack")
-    # the wall-clock cap may change between a run and its resume; the recipe may not
-    capped = train_seeds(PointToTarget(), tree.replace_by_name(config, time_budget_s=5.0), [0, 1], checkpoint=tmp_path / "seeds.msgpack")
-    assert capped["env_steps"] == 480 and capped["best_success"] == stacked["best_success"]
-    with pytest.raises(CheckpointError, match="another run"):
-        train_seeds(PointToTarget(), tree.replace_by_name(config, batch_size=16), [0, 1], checkpoint=tmp_path / "seeds.msgpack")
+        assert stacked["per_seed"][i]["eval_curve"]["success_rate"] == single["eval_curve"]["success_rate"]
+        assert stacked["per_seed"][i]["policy_env_steps"] == single["policy_env_steps"]
+        assert (tmp_path / "both" / f"seed-{s}" / "policy.json").is_file()
+    calls = []
+
+    def stop_at_third_call(rows, points):
+        calls.append(rows)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(Interrupted):
+        run_training(PointToTarget(), config, tmp_path / "cut", env_name="toy", seeds=[0, 1], progress_fn=stop_at_third_call)
+    assert len(calls[0]) == 2, "one CSV row per seed per call"
+    with pytest.raises(CheckpointError, match="holds seeds"):
+        run_training(PointToTarget(), config, tmp_path / "cut", env_name="toy", seeds=[0, 2], resume=True)
+    run_training(PointToTarget(), config, tmp_path / "cut", env_name="toy", seeds=[0, 1], resume=True)
+    for s in (0, 1):
+        assert (tmp_path / "cut" / f"seed-{s}" / "policy.msgpack").read_bytes() == \
+            (tmp_path / "both" / f"seed-{s}" / "policy.msgpack").read_bytes()

@@ -59,7 +59,8 @@ def _cli(*args: str) -> subprocess.Popen:
 
 
 def _template(config: Config = CONFIG, env=None):
-    return make_trainer(env or PointToTarget(), config.train, config.sac).init(jax.random.PRNGKey(0))
+    """A fresh TrainingState of one seed with the seed axis, as the run folder's checkpoint holds it."""
+    return make_trainer(env or PointToTarget(), config.train, config.sac, seed_axis=True).init(jax.random.PRNGKey(0)[None])
 
 
 def _csv_steps(run: Path) -> list[int]:
@@ -279,7 +280,7 @@ def test_runs_stopped_by_sigint_sigterm_and_sigkill_resume_to_the_same_end(tmp_p
     out, err = proc.communicate(timeout=180)
     assert proc.returncode == 0, err
     result = json.loads((tmp_path / "r.json").read_text())
-    assert result["env_steps"] == total and int(_raw_state(ckpt)["env_steps"]) == total
+    assert result["env_steps"] == total and int(np.asarray(_raw_state(ckpt)["env_steps"]).reshape(-1)[0]) == total
     assert len(result["commands"]) == 4 and "--resume" not in result["commands"][0]
     expected = list(range(80, total + 1, 80))
     assert _csv_steps(tmp_path / "k") == expected
@@ -287,6 +288,14 @@ def test_runs_stopped_by_sigint_sigterm_and_sigkill_resume_to_the_same_end(tmp_p
     assert not list((tmp_path / "k").glob(".*.tmp")), "temp files of killed writes are removed"
     policy_fn, card = load_policy(tmp_path / "k" / "policy", obs_size=2, action_size=1)
     assert card["env_steps"] == total and policy_fn(jnp.zeros((3, 2))).shape == (3, 1)
+    # exact resume: the replay buffer, env states and keys were saved, so the run stopped three
+    # times ends with the bytes of the same run uninterrupted
+    flags[flags.index("k")] = "whole"
+    proc = _cli(*flags)
+    out, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err
+    assert (tmp_path / "whole" / "policy.msgpack").read_bytes() == (tmp_path / "k" / "policy.msgpack").read_bytes()
+    assert read_checkpoint_meta(tmp_path / "whole" / CHECKPOINT)["exact"] is True
 
 
 @pytest.mark.slow

@@ -71,7 +71,7 @@ PRESETS: dict[str, Config] = {
     # machine of this kind.
     "cpu": _RECIPE,
     # One GPU: the same recipe, 500 iterations per jitted call (fewer host round trips; the
-    # evaluations fall on the same env steps).  Several seeds at once: experiments.seeds_table.
+    # evaluations fall on the same env steps).  Several seeds at once: python -m xuav_jax.release seeds.
     "gpu": tree.replace_by_name(_RECIPE, iterations_per_call=500, time_budget_s=900.0),
 }
 

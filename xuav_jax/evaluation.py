@@ -20,6 +20,12 @@ from xuav_jax import recording
 from xuav_jax.env import OUTCOMES, EnvConfig, make_env
 from xuav_jax.rollout import outcome_counts, run_episodes
 
+UNSEEN_LAYOUTS = (1, 2, 3)
+"""the generated layouts every table reports: never trained on, never used to choose a policy"""
+TABLE_ROWS = tuple((scene, seed) for scene in ("suburban", "urban") for seed in (None, *UNSEEN_LAYOUTS))
+"""Table I's rows: (scene kind, layout seed; None = the committed scene)"""
+PAPER = {"suburban": 0.95, "urban": 0.97}
+"""the paper's success rates (Table I): suburban, its training scene, and urban, unseen"""
 TABLE_COLUMNS = ("Success", "Fail: Obstacle", "Fail: Time-limit", "Fail: Out of bounds")
 _OUTCOME_OF_COLUMN = ("success", "crash", "time_limit", "out_of_bounds")
 MAX_EPISODES_PER_BATCH = 4096

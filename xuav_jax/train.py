@@ -158,7 +158,8 @@ def _progress(config: cfg.Config, start_steps: int):
         bar = tqdm(total=t.total_env_steps, initial=start_steps, unit="step", unit_scale=True, dynamic_ncols=True)
     last = [0.0]
 
-    def show(row: dict, point: dict | None) -> None:
+    def show(rows: list[dict], points: list[dict] | None) -> None:
+        row, point = rows[0], points and points[0]
         status = (f"sps={row['steps_per_s']:.0f} success={row['success_rate']:.2f} return={row['mean_return']:.2f} "
                   f"alpha={row['alpha']:.3f} critic={row['critic_loss']:.3g}")
         if bar is not None:

@@ -4,7 +4,9 @@ Writes are atomic: the bytes go to a temporary file in the same folder, are fsyn
 ``os.replace``d over the target, so a kill at any moment leaves the previous good file.
 
 * ``save_checkpoint`` / ``load_checkpoint`` / ``read_checkpoint_meta``: a ``TrainingState``
-  plus JSON metadata (config, obs/action sizes, whatever the caller adds, e.g. wall clock).
+  plus JSON metadata (config, obs/action sizes, whatever the caller adds, e.g. wall clock),
+  and any further pytrees of the run (``trees``: the env states, the replay buffer with its
+  cursor, the best policies so far), read back by ``load_trees``.
 * ``export_policy`` / ``load_policy``: the policy alone (actor params + normaliser) as
   ``<path>.msgpack`` and a JSON card ``<path>.json`` beside it.
 
@@ -25,7 +27,7 @@ from flax import serialization
 from xuav_jax.sac.networks import actor_from_params, policy_apply
 from xuav_jax.tree import to_dict
 
-CHECKPOINT_FORMAT = "xuav_jax.sac.checkpoint/1"
+CHECKPOINT_FORMAT = "xuav_jax.sac.checkpoint/2"
 POLICY_FORMAT = "xuav_jax.sac.policy/1"
 
 
@@ -72,22 +74,29 @@ def _check_sizes(source: str, meta: dict, obs_size: int | None, action_size: int
 # --- training checkpoints --------------------------------------------------------------------
 
 
-def save_checkpoint(path, ts, config, obs_size: int, action_size: int, extra: dict | None = None) -> None:
-    """Atomically write ``ts`` (a ``TrainingState``) and its metadata (``config``: the run's config tree) to ``path``."""
+def save_checkpoint(path, ts, config, obs_size: int, action_size: int, extra: dict | None = None,
+                    trees: dict | None = None) -> int:
+    """Atomically write ``ts`` (a ``TrainingState``, with or without a seed axis), its metadata
+    (``config``: the run's config tree) and the pytrees ``trees`` (name -> pytree, stored leaf
+    by leaf) to ``path``; returns the file's size in bytes."""
     meta = {
         "config": to_dict(config),
         "obs_size": int(obs_size),
         "action_size": int(action_size),
-        "env_steps": int(ts.env_steps),
-        "iteration": int(ts.iteration),
+        "env_steps": int(np.asarray(ts.env_steps).reshape(-1)[0]),
+        "iteration": int(np.asarray(ts.iteration).reshape(-1)[0]),
         **(extra or {}),
     }
     content = {
         "format": CHECKPOINT_FORMAT,
         "meta": json.dumps(meta),
         "state": serialization.to_state_dict(jax.device_get(ts)),
+        "trees": {name: {str(i): np.asarray(x) for i, x in enumerate(jax.tree.leaves(jax.device_get(t)))}
+                  for name, t in (trees or {}).items()},
     }
-    atomic_write_bytes(path, serialization.msgpack_serialize(content))
+    data = serialization.msgpack_serialize(content)
+    atomic_write_bytes(path, data)
+    return len(data)
 
 
 def read_checkpoint_meta(path, obs_size: int | None = None, action_size: int | None = None) -> dict:
@@ -134,6 +143,29 @@ def load_checkpoint(path, template, obs_size: int | None = None, action_size: in
     placement = [t.sharding if isinstance(t, jax.Array) else None for t in jax.tree.leaves(template)]
     leaves = [jax.device_put(x, p) for x, p in zip(got, placement)]
     return jax.tree.unflatten(jax.tree.structure(restored), leaves), meta
+
+
+def load_trees(path, templates: dict) -> dict:
+    """The pytrees ``save_checkpoint`` stored under ``trees``, restored into the structure, shapes,
+    dtypes and placement of ``templates`` (name -> pytree); ``CheckpointError`` on any mismatch."""
+    path = Path(path)
+    stored = _read_msgpack(path, "checkpoint").get("trees") or {}
+    out = {}
+    for name, template in templates.items():
+        leaves, treedef = jax.tree.flatten(template)
+        got = stored.get(name)
+        if not isinstance(got, dict) or len(got) != len(leaves):
+            raise CheckpointError(f"checkpoint {path} holds no {name.replace('_', ' ')} of this run (written by another version?)")
+        restored = []
+        for i, want in enumerate(leaves):
+            x = got.get(str(i))
+            if not isinstance(x, np.ndarray) or x.shape != np.shape(want) or x.dtype != np.asarray(want).dtype:
+                raise CheckpointError(f"checkpoint {path} does not match this configuration: {name} leaf {i} is "
+                                      f"{getattr(x, 'dtype', type(x).__name__)}{list(np.shape(x))}, expected "
+                                      f"{np.asarray(want).dtype}{list(np.shape(want))}")
+            restored.append(jax.device_put(x, want.sharding) if isinstance(want, jax.Array) else x)
+        out[name] = jax.tree.unflatten(treedef, restored)
+    return out
 
 
 # --- the exported policy ---------------------------------------------------------------------

@@ -1,10 +1,12 @@
 """The host loop of a training run (Brax's shape): call the jitted training step, hand each call's
 metrics to a progress callback, evaluate and checkpoint between calls.
 
-``run_training`` trains (or continues) a run in its :class:`~xuav_jax.sac.run_folder.RunFolder`
-until ``total_env_steps`` (the budget that makes a run reproducible) or the
-``time_budget_s`` safety cap; the :class:`~xuav_jax.sac.selection.BestPolicy` it keeps ships.
-SIGINT and SIGTERM stop it after the current call with a checkpoint (:class:`Interrupted`).
+``run_training`` trains (or continues) a run of one or many seeds in its
+:class:`~xuav_jax.sac.run_folder.RunFolder` until ``total_env_steps`` (the budget that makes
+a run reproducible) or the ``time_budget_s`` safety cap; the policies the
+:class:`~xuav_jax.sac.selection.BestPolicy` keeps ship.  SIGINT and SIGTERM stop it after the
+current call with a checkpoint (:class:`Interrupted`); a resume restores the replay buffer,
+env states and keys, so it gives the policy the uninterrupted run gives.
 With several processes every process runs this; only process 0 writes, evaluates and
 reports, and its clock decides when to stop.
 """
@@ -18,11 +20,12 @@ import time
 import jax
 import numpy as np
 
-from xuav_jax.rollout import success_rate
+import jax.numpy as jnp
+
+from xuav_jax.machine import fingerprint
 from xuav_jax.sac import checkpoint as ckpt
-from xuav_jax.sac.networks import policy_apply
 from xuav_jax.sac.run_folder import RunFolder, plot_curve
-from xuav_jax.sac.selection import BestPolicy
+from xuav_jax.sac.selection import BestPolicy, episode_keys, stacked_policy_params, success_rates
 from xuav_jax.sac.training import make_trainer
 from xuav_jax.tree import to_dict
 
@@ -59,50 +62,55 @@ def _stop_everywhere(stop: bool) -> bool:
     return bool(multihost_utils.broadcast_one_to_all(np.int32(stop)))
 
 
-def run_training(env, config, run_dir, *, env_name: str, select_env=None, selection_name: str | None = None,
-                 resume: bool = False, mesh=None, progress_fn=None, command: str = "") -> dict:
+def run_training(env, config, run_dir, *, env_name: str, seeds: list[int] | None = None, select_env=None,
+                 selection_name: str | None = None, resume: bool = False, mesh=None, progress_fn=None, command: str = "") -> dict:
     """Train (or continue) the run in ``run_dir`` on ``env`` with ``config`` (the tree); return its result.
 
-    ``select_env``: the env the evaluations during training fly (default ``env`` with the
-    paper's start).  ``progress_fn(row, evaluation)``: called after every call with its CSV
-    row (and the evaluation point, if one ran).  Raises ``CheckpointError`` for a bad
-    checkpoint on ``resume``, :class:`NonFiniteError`, and :class:`Interrupted` on a signal.
+    ``seeds``: the training seeds, trained together in one program (default: ``train.seed``
+    alone); every state leaf carries a leading seed axis, and one seed is S = 1 of the same
+    loop.  ``select_env``: the env the evaluations during training fly (default ``env`` with
+    the paper's start).  ``progress_fn(rows, points)``: called after every call with its CSV
+    rows (one per seed) and the evaluation points, if one ran.  Raises ``CheckpointError`` for
+    a bad checkpoint on ``resume``, :class:`NonFiniteError`, and :class:`Interrupted` on a signal.
     """
     lead, t = jax.process_index() == 0, config.train
-    folder = RunFolder(run_dir, lead, config, env_name, env.observation_size, env.action_size)
+    seeds = [t.seed] if seeds is None else [int(s) for s in seeds]
+    folder = RunFolder(run_dir, lead, config, env_name, env.observation_size, env.action_size, seeds)
     if resume:  # fail on a wrong checkpoint before compiling anything
-        ckpt.read_checkpoint_meta(folder.checkpoint, *folder.sizes)
-    trainer = make_trainer(env, t, config.sac, mesh)
+        meta = ckpt.read_checkpoint_meta(folder.checkpoint, *folder.sizes)
+        if meta.get("seeds", [t.seed]) != seeds:
+            raise ckpt.CheckpointError(f"checkpoint {folder.checkpoint} holds seeds {meta.get('seeds')}, not {seeds}")
+    trainer = make_trainer(env, t, config.sac, mesh, num_seeds=len(seeds), seed_axis=True)
     eval_env = env.fixed_start() if hasattr(env, "fixed_start") else env  # evaluations start where the paper's do
-    ts, wall0 = folder.start(trainer.init(jax.random.PRNGKey(t.seed)), resume, command)
     selector = BestPolicy(select_env or eval_env, trainer, config, folder, selection_name or getattr(env, "scene_name", env_name))
-    if resume and lead:
-        selector.restore(int(ts.env_steps))
-    ts, env_state, buffer = trainer.reset(ts)
-    env_steps, wall, t_start, t_ckpt = int(ts.env_steps), wall0, time.perf_counter(), time.perf_counter()
+    carry = trainer.reset(trainer.init(jnp.stack([jax.random.PRNGKey(s) for s in seeds])))
+    (ts, env_state, buffer), wall0 = folder.start(carry, selector, resume, command)
+    env_steps, wall, t_start, t_ckpt = _steps(ts), wall0, time.perf_counter(), time.perf_counter()
     try:
         with stop_on_signals() as flag:
             while not _stop_everywhere(env_steps >= t.total_env_steps or 0 < t.time_budget_s <= wall):
                 t_call = time.perf_counter()
                 ts, env_state, buffer, s = trainer.train_call(ts, env_state, buffer)
                 s = jax.device_get(s)
-                if not bool(s["finite"]):  # the summary is replicated: every process stops here
+                if not np.all(s["finite"]):  # the summary is replicated: every process stops here
+                    bad = [seed for seed, ok in zip(seeds, np.asarray(s["finite"]).reshape(-1)) if not ok]
                     last = ckpt.read_checkpoint_meta(folder.checkpoint) if lead else {"env_steps": "?"}
-                    raise NonFiniteError(f"non-finite loss or parameter in the call ending at env step {int(ts.env_steps)}; "
-                                         f"stopped, last good checkpoint {folder.checkpoint} (env step {last['env_steps']}) is kept")
-                prev, env_steps = env_steps, int(ts.env_steps)
+                    raise NonFiniteError(f"non-finite loss or parameter (seed {', '.join(map(str, bad))}) in the call ending at env step "
+                                         f"{_steps(ts)}; stopped, last good checkpoint {folder.checkpoint} (env step {last['env_steps']}) is kept")
+                prev, env_steps = env_steps, _steps(ts)
                 wall = wall0 + time.perf_counter() - t_start
-                row = folder.log(ts, s, wall, time.perf_counter() - t_call, t.num_envs * t.iterations_per_call)
+                rows = folder.log(ts, s, wall, time.perf_counter() - t_call, t.num_envs * t.iterations_per_call)
                 last = env_steps >= t.total_env_steps or 0 < t.time_budget_s <= wall
-                point = selector.evaluate(ts, env_steps, wall) if lead and selector.due(prev, env_steps, last) else None
+                points = selector.evaluate(ts, env_steps, wall) if lead and selector.due(prev, env_steps, last) else None
                 if progress_fn is not None and lead:
-                    progress_fn(row, point)
+                    progress_fn(rows, points)
                 if flag["signal"] is not None or time.perf_counter() - t_ckpt >= t.checkpoint_every_s:
-                    folder.save(ts, wall0 + time.perf_counter() - t_start)
+                    folder.save((ts, env_state, buffer), selector, wall0 + time.perf_counter() - t_start)
                     t_ckpt = time.perf_counter()
                 if _stop_everywhere(flag["signal"] is not None):
-                    raise Interrupted(f"stopped by signal {flag['signal']} at env step {env_steps}; checkpoint saved")
-        folder.save(ts, wall)
+                    raise Interrupted(f"stopped by signal {flag['signal']} at env step {env_steps}; checkpoint saved "
+                                      f"({folder.checkpoint_bytes / 2**20:.0f} MiB with the replay buffer)")
+        folder.save((ts, env_state, buffer), selector, wall)
     finally:
         folder.close()
     if not lead:
@@ -111,30 +119,51 @@ def run_training(env, config, run_dir, *, env_name: str, select_env=None, select
     return _finish(folder, trainer, ts, eval_env, selector, config, wall)
 
 
+def _steps(ts) -> int:
+    """Env steps taken per seed (every seed takes the same)."""
+    return int(np.asarray(jax.device_get(ts.env_steps)).reshape(-1)[0])
+
+
 def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, config, wall: float) -> dict:
-    """Ship the chosen policy (the best evaluated, else the last), score it on fresh episodes, write the result."""
-    t = config.train
-    best = selector.best
-    params = jax.device_put(best["params"]) if best else trainer.policy_params(jax.device_get(ts))
-    final = None
+    """Ship each seed's chosen policy (its best evaluated, else its last), score it on fresh episodes, write the records."""
+    t, seeds = config.train, folder.seeds
+    last = stacked_policy_params(trainer, ts)
+    params = selector.best if selector.best is not None else last
+    finals = [None] * len(seeds)
     if t.eval_episodes > 0:
-        final = success_rate(eval_env, policy_apply, t.eval_episodes, jax.random.fold_in(jax.random.PRNGKey(t.seed), FINAL_KEY_SALT),
-                             params=params)
-    chosen_steps = int(best["env_steps"]) if best else int(ts.env_steps)
-    card = {"env": folder.env_name, "env_steps": chosen_steps, "final_success_rate": final and final["success_rate"]}
-    if best:
-        card.update(selection_env=selector.name, selection_success_rate=best["success_rate"], selection_episodes=selector.episodes)
-    ckpt.export_policy(folder.dir / "policy", params, config, *folder.sizes, card)
-    curve = folder.curve()
-    plot_curve(curve, folder.dir / "success_vs_time.png", f"{folder.env_name}: {folder.dir.name}", selector.evals)
+        keys = episode_keys(seeds, FINAL_KEY_SALT, t.eval_episodes)
+        finals = [{"success_rate": r["success_rate"], **{k: n / t.eval_episodes for k, n in r["counts"].items() if k != "success"},
+                   "num_episodes": t.eval_episodes} for r in success_rates(eval_env, params, t.eval_episodes, keys)]
     device = trainer.mesh.devices.flat[0]
-    result = {
-        "env": folder.env_name, "run_dir": str(folder.dir), "final_success_rate": final and final["success_rate"],
-        "final_eval": final, "wall_clock_s": round(wall, 3), "env_steps": int(ts.env_steps), "iterations": int(ts.iteration),
-        "updates": int(ts.updates), "device": f"{device.platform}: {device.device_kind}", "devices": trainer.mesh.size,
-        "processes": jax.process_count(), "commands": folder.commands, "config": to_dict(config), "curve": curve,
-        "eval_curve": {k: [p[k] for p in selector.evals] for k in ("env_steps", "wall_clock_s", "success_rate")},
-        "policy_env_steps": chosen_steps, "selection_env": selector.name if selector.enabled else None,
-    }
-    folder.write_json("result.json", result)
-    return result
+    run = {"wall_clock_s": round(wall, 3), "env_steps": _steps(ts), "device": f"{device.platform}: {device.device_kind}",
+           "machine": fingerprint(), "devices": trainer.mesh.size, "processes": jax.process_count(), "commands": folder.commands,
+           "config": to_dict(config), "seeds": seeds, "checkpoint_bytes": folder.checkpoint_bytes}
+    per_seed = []
+    for i, seed in enumerate(seeds):
+        chosen = selector.best_steps[i] if selector.best is not None else _steps(ts)
+        final = finals[i]
+        card = {"env": folder.env_name, "seed": seed, "env_steps": chosen, "final_success_rate": final and final["success_rate"],
+                "machine": run["machine"]}
+        if selector.best is not None:
+            card.update(selection_env=selector.name, selection_success_rate=selector.best_success[i],
+                        selection_episodes=selector.episodes)
+        seed_dir = folder.seed_dir(i)
+        ckpt.export_policy(seed_dir / "policy", jax.tree.map(lambda x: x[i], params), config, *folder.sizes, card)
+        curve = folder.curve(seed)
+        plot_curve(curve, seed_dir / "success_vs_time.png", f"{folder.env_name}: {folder.dir.name}" + ("" if len(seeds) == 1 else f", seed {seed}"),
+                   selector.evals[i])
+        tsi = jax.tree.map(lambda x: np.asarray(x)[i], jax.device_get((ts.iteration, ts.updates)))
+        result = {"env": folder.env_name, "seed": seed, "run_dir": str(seed_dir), "final_success_rate": final and final["success_rate"],
+                  "final_eval": final, **run, "iterations": int(tsi[0]), "updates": int(tsi[1]), "curve": curve,
+                  "eval_curve": {k: [p[k] for p in selector.evals[i]] for k in ("env_steps", "wall_clock_s", "success_rate")},
+                  "policy_env_steps": chosen, "selection_env": selector.name if selector.enabled else None}
+        if len(seeds) > 1:
+            folder.write_json("result.json", result, seed_index=i)
+        per_seed.append(result)
+    if len(seeds) == 1:
+        folder.write_json("result.json", per_seed[0])
+        return per_seed[0]
+    summary = {"env": folder.env_name, "run_dir": str(folder.dir), **run, "per_seed": per_seed,
+               "final_success_rate": None}
+    folder.write_json("result.json", summary)
+    return summary

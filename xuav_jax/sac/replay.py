@@ -46,6 +46,30 @@ def replay_init(capacity: int, obs_size: int, action_size: int) -> ReplayBuffer:
     )
 
 
+def replay_bytes(capacity: int, obs_size: int, action_size: int) -> int:
+    """Bytes of one buffer of ``capacity`` float32 transitions."""
+    return 4 * capacity * (2 * obs_size + action_size + 2)
+
+
+def check_replay_fits(capacity: int, num_seeds: int, obs_size: int, action_size: int, device=None) -> None:
+    """``DeviceError`` (one line) unless ``num_seeds`` buffers of ``capacity`` rows fit in 80% of
+    the device's memory (a CPU's: its physical memory) and index with int32."""
+    import os
+
+    from xuav_jax.parallel import DeviceError
+
+    if capacity >= 2**31:
+        raise DeviceError(f"replay_capacity {capacity:,} must be below 2**31 rows (int32 indices)")
+    need = num_seeds * replay_bytes(capacity, obs_size, action_size)
+    device = device or jax.devices()[0]
+    limit = (device.memory_stats() or {}).get("bytes_limit") if hasattr(device, "memory_stats") else None
+    if limit is None:
+        limit = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > 0.8 * limit:
+        raise DeviceError(f"{num_seeds} replay buffer(s) of {capacity:,} rows need {need / 2**30:.1f} GiB; the device has "
+                          f"{limit / 2**30:.1f} GiB: lower train.replay_capacity or the seeds")
+
+
 def replay_add(buffer: ReplayBuffer, batch: Transition) -> ReplayBuffer:
     """Write ``batch`` (leading axis ``n <= capacity``) at the insert index, wrapping around."""
     n = batch.reward.shape[0]

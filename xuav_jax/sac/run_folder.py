@@ -1,12 +1,15 @@
 """A training run's folder, ``runs/<name>/``: the only place a run writes, and what ``--resume`` reads.
 
-* ``checkpoint.msgpack``: the ``TrainingState`` (atomic, periodic, on SIGINT/SIGTERM and final);
+* ``checkpoint.msgpack``: everything the run is (atomic, periodic, on SIGINT/SIGTERM and
+  final): every seed's ``TrainingState``, env states, replay buffer and cursor, and the
+  evaluations and best policies so far, so a resumed run continues bit for bit;
 * ``config.json``: the run's config tree; ``progress.csv`` and TensorBoard events: one row /
-  point per jitted call, cut back together to the checkpoint on resume, so neither holds
-  progress that was lost;
-* ``evals.json``, ``best_policy.*``: the evaluations during training and the best policy so far;
-* ``policy.msgpack`` + ``policy.json``: the policy that ships; ``success_vs_time.png``;
-  ``result.json``: the run's record (the first command and every resume's).
+  point per seed per jitted call, cut back together to the checkpoint on resume, so neither
+  holds progress that was lost;
+* per seed (the folder itself for one seed, ``seed-<s>/`` for several): ``evals.json``,
+  ``best_policy.*`` (the evaluations during training and the best policy so far),
+  ``policy.msgpack`` + ``policy.json`` (the policy that ships), ``success_vs_time.png`` and
+  ``result.json`` (the run's record: the first command and every resume's).
 
 Only the lead process (0) writes.  Temp files of writes a kill interrupted are removed on start.
 """
@@ -19,12 +22,14 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+
 from xuav_jax import tree
 from xuav_jax.sac import checkpoint as ckpt
 
 CHECKPOINT = "checkpoint.msgpack"
 CSV_FIELDS = (
-    "iteration", "env_steps", "updates", "wall_clock_s", "steps_per_s", "episodes", "success_rate",
+    "seed", "iteration", "env_steps", "updates", "wall_clock_s", "steps_per_s", "episodes", "success_rate",
     "crash_rate", "out_of_bounds_rate", "time_limit_rate", "mean_return", "mean_length", "alpha",
     "critic_loss", "actor_loss", "alpha_loss", "entropy", "q_mean", "replay_size",
 )  # fmt: skip
@@ -37,8 +42,10 @@ def _ratio(num: float, den: float) -> float:
 class RunFolder:
     """The files of one run; ``lead=False`` makes every write a no-op (other processes)."""
 
-    def __init__(self, run_dir, lead: bool, config, env_name: str, obs_size: int, action_size: int):
+    def __init__(self, run_dir, lead: bool, config, env_name: str, obs_size: int, action_size: int,
+                 seeds: list[int] | None = None):
         self.dir = Path(run_dir)
+        self.seeds = [config.train.seed] if seeds is None else list(seeds)
         self.lead = lead
         self.config = config
         self.env_name = env_name
@@ -46,52 +53,92 @@ class RunFolder:
         self.rows: list[dict] = []
         self.commands: list[str] = []
         self._csv = self._tb = None
+        self.checkpoint_bytes = 0
 
     @property
     def checkpoint(self) -> Path:
         return self.dir / CHECKPOINT
 
-    def start(self, ts, resume: bool, command: str):
-        """``(ts, wall_clock_s)``: the checkpoint's state on ``resume``, else ``ts`` saved as the first
-        checkpoint.  Opens the CSV and TensorBoard logs, cut back to the checkpoint's step."""
+    def seed_dir(self, index: int) -> Path:
+        """Where seed ``index``'s policies and record go: the folder itself for one seed, else ``seed-<s>/``."""
+        return self.dir if len(self.seeds) == 1 else self.dir / f"seed-{self.seeds[index]}"
+
+    def start(self, carry, selector, resume: bool, command: str):
+        """``(carry, wall_clock_s)``: on ``resume`` the checkpoint's ``(ts, env_state, buffer)`` and
+        the selector's state, else ``carry`` saved as the first checkpoint.  Opens the CSV and
+        TensorBoard logs, cut back to the checkpoint's step."""
         if resume:  # every process reads the checkpoint (a shared folder)
-            ts, meta = ckpt.load_checkpoint(self.checkpoint, ts, *self.sizes)
+            ts, meta = ckpt.load_checkpoint(self.checkpoint, carry[0], *self.sizes)
+            if meta.get("seeds", [self.config.train.seed]) != self.seeds:
+                raise ckpt.CheckpointError(f"checkpoint {self.checkpoint} holds seeds {meta.get('seeds')}, not {self.seeds}")
+            templates = {"env_state": carry[1], "buffer": carry[2]}
+            if meta.get("best"):
+                templates["best"] = selector.stacked_template(ts)
+            trees = ckpt.load_trees(self.checkpoint, templates) if meta.get("exact", False) else {}
+            carry = (ts, trees.get("env_state", carry[1]), trees.get("buffer", carry[2]))
+            selector.restore(meta["selection"], trees.get("best"))
             wall = float(meta.get("wall_clock_s", 0.0))
             self.commands = list(meta.get("commands", []))
-            self.rows = [r for r in self._read_csv() if int(r["env_steps"]) <= int(ts.env_steps)]
+            steps = int(meta["env_steps"])
+            self.rows = [r for r in self._read_csv() if int(r["env_steps"]) <= steps]
         else:
             wall = 0.0
         self.commands.append(command)
         if not self.lead:
-            return ts, wall
+            return carry, wall
         self.dir.mkdir(parents=True, exist_ok=True)
-        for stale in self.dir.glob(".*.tmp"):  # writes a kill interrupted
+        for i in range(len(self.seeds)):
+            self.seed_dir(i).mkdir(exist_ok=True)
+        for stale in self.dir.glob("**/.*.tmp"):  # writes a kill interrupted
             stale.unlink(missing_ok=True)
         if not resume:
-            self.save(ts, wall)
+            self.save(carry, selector, wall)
         self._write_csv()
         (self.dir / "config.json").write_text(json.dumps({"env_name": self.env_name, **tree.to_dict(self.config)}, indent=2) + "\n")
         from tensorboardX import SummaryWriter
 
         # purge_step drops the events an abandoned run wrote after the checkpoint
-        self._tb = SummaryWriter(str(self.dir), purge_step=int(ts.env_steps) + 1 if resume else None)
+        steps = int(np.asarray(carry[0].env_steps).reshape(-1)[0])
+        self._tb = SummaryWriter(str(self.dir), purge_step=steps + 1 if resume else None)
         self._csv = (self.dir / "progress.csv").open("a", newline="")
-        return ts, wall
+        return carry, wall
 
-    def save(self, ts, wall_clock: float) -> None:
-        """Write the checkpoint (atomic), after flushing the logs: a kill then loses no logged point
-        the checkpoint covers."""
+    def save(self, carry, selector, wall_clock: float) -> None:
+        """Write the checkpoint (atomic) of ``carry = (ts, env_state, buffer)`` and the selector,
+        after flushing the logs: a kill then loses no logged point the checkpoint covers.  With
+        several processes the env states and replay (split over hosts) are not saved: a resume
+        then refills the replay (``exact: false`` in the checkpoint)."""
+        import jax
+
+        exact = jax.process_count() == 1
+        trees = {"env_state": carry[1], "buffer": carry[2]} if exact else {}
+        if selector.best is not None:
+            trees["best"] = selector.best
         if self.lead:
             if self._tb is not None:
                 self._tb.flush()
-            ckpt.save_checkpoint(self.checkpoint, ts, self.config, *self.sizes,
-                                 {"env": self.env_name, "wall_clock_s": wall_clock, "commands": self.commands})
+            self.checkpoint_bytes = ckpt.save_checkpoint(
+                self.checkpoint, carry[0], self.config, *self.sizes,
+                {"env": self.env_name, "wall_clock_s": wall_clock, "commands": self.commands, "seeds": self.seeds,
+                 "exact": exact, "best": selector.best is not None, "selection": selector.state()}, trees)
 
-    def log(self, ts, summary: dict, wall_clock: float, seconds: float, steps_per_call: int) -> dict:
-        """Append one CSV row and TensorBoard point for a call's ``summary``; return the row."""
+    def log(self, ts, summary: dict, wall_clock: float, seconds: float, steps_per_call: int) -> list[dict]:
+        """Append one CSV row and TensorBoard point per seed for a call's ``summary`` (seed axis
+        first); return the rows."""
+        rows = []
+        for i, seed in enumerate(self.seeds):
+            pick = lambda x: np.asarray(x).reshape(len(self.seeds), -1)[i, 0]  # noqa: E731
+            one = {k: pick(v) for k, v in summary.items()}
+            rows.append(self._log_one(seed, {k: pick(getattr(ts, k)) for k in ("iteration", "env_steps", "updates")}, one,
+                                      wall_clock, seconds, steps_per_call, "" if len(self.seeds) == 1 else f"seed_{seed}/"))
+        return rows
+
+    def _log_one(self, seed: int, counters: dict, summary: dict, wall_clock: float, seconds: float, steps_per_call: int,
+                 prefix: str) -> dict:
         episodes = float(summary["episodes"])
         row = {
-            "iteration": int(ts.iteration), "env_steps": int(ts.env_steps), "updates": int(ts.updates),
+            "seed": seed, "iteration": int(counters["iteration"]), "env_steps": int(counters["env_steps"]),
+            "updates": int(counters["updates"]),
             "wall_clock_s": round(wall_clock, 3), "steps_per_s": round(steps_per_call / max(seconds, 1e-9), 1),
             "episodes": int(episodes), "success_rate": _ratio(float(summary["success"]), episodes),
             "crash_rate": _ratio(float(summary["crash"]), episodes),
@@ -108,17 +155,15 @@ class RunFolder:
         self._csv.flush()
         self.rows.append({k: str(v) for k, v in row.items()})
         for k, v in row.items():
-            if k not in ("iteration", "env_steps") and not (isinstance(v, float) and math.isnan(v)):
-                self._tb.add_scalar(k, v, row["env_steps"])
+            if k not in ("seed", "iteration", "env_steps") and not (isinstance(v, float) and math.isnan(v)):
+                self._tb.add_scalar(prefix + k, v, row["env_steps"])
         return row
 
-    def write_json(self, name: str, payload) -> None:
+    def write_json(self, name: str, payload, seed_index: int | None = None) -> None:
+        """``name`` in the folder, or in seed ``seed_index``'s folder."""
         if self.lead:
-            ckpt.atomic_write_bytes(self.dir / name, (json.dumps(payload, indent=1) + "\n").encode())
-
-    def read_json(self, name: str):
-        path = self.dir / name
-        return json.loads(path.read_text()) if path.is_file() else None
+            folder = self.dir if seed_index is None else self.seed_dir(seed_index)
+            ckpt.atomic_write_bytes(folder / name, (json.dumps(payload, indent=1) + "\n").encode())
 
     def close(self) -> None:
         for f in (self._csv, self._tb):
@@ -126,9 +171,10 @@ class RunFolder:
                 f.close()
         self._csv = self._tb = None
 
-    def curve(self) -> dict:
-        """Success rate of the episodes finished in each call vs env steps and seconds."""
-        keep = [r for r in self.rows if r.get("success_rate") not in ("", None, "nan")]
+    def curve(self, seed: int | None = None) -> dict:
+        """Success rate of the episodes (of ``seed``, default the first) finished in each call vs env steps and seconds."""
+        seed = self.seeds[0] if seed is None else seed
+        keep = [r for r in self.rows if r.get("success_rate") not in ("", None, "nan") and int(r.get("seed") or seed) == seed]
         return {"env_steps": [int(r["env_steps"]) for r in keep],
                 "wall_clock_s": [round(float(r["wall_clock_s"]), 3) for r in keep],
                 "success_rate": [float(r["success_rate"]) for r in keep]}

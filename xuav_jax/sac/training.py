@@ -5,12 +5,11 @@ data-parallel over the devices of a 1-D mesh.
 
 * ``init(key) -> TrainingState``: networks, optimiser states, alpha, normaliser, counters, RNG.
 * ``reset(ts) -> (ts, env_state, buffer)``: ``num_envs`` fresh episodes and an empty replay.
-* ``iteration((ts, env_state, buffer), _) -> (carry, metrics)``: ONE training iteration on one
-  device's share: step its envs with the stochastic policy, store the transitions, then
-  ``updates_per_iteration`` gradient updates.  Pure; the ``lax.scan`` body inside ``shard_map``.
 * ``train_call(ts, env_state, buffer) -> (ts, env_state, buffer, summary)``: jitted;
-  ``iterations_per_call`` iterations under ``lax.scan``, no host round trip inside, and a
-  summary of scalars (episodes finished, successes, mean losses, ``finite``).
+  ``iterations_per_call`` training iterations under ``lax.scan`` (each: step this device's
+  envs with the stochastic policy, store the transitions, then ``updates_per_iteration``
+  gradient updates), no host round trip inside, and a summary of scalars (episodes
+  finished, successes, mean losses, ``finite``).
 
 Data parallelism (``mesh`` of ``D`` devices, default: one device).  The envs and the replay
 buffer are split over the devices (``num_envs / D`` envs and ``replay_capacity / D`` rows on
@@ -34,8 +33,8 @@ Many seeds in one program (``num_seeds`` S > 1, PureJaxRL's ``vmap(train)``): ev
 iteration is ``jax.vmap``ped over it, so S independent runs share each kernel launch (on one
 device; the seeds never interact).  ``init`` then takes S keys.
 
-``TrainingState`` is everything a resumed run needs; env states and the replay buffer are not
-in it (they are rebuilt on resume).  Arrays are created strongly typed and placed on the mesh
+``TrainingState`` with the env states and the replay buffer is everything a resumed run needs
+(the host loop checkpoints all three, so a resume continues bit for bit).  Arrays are created strongly typed and placed on the mesh
 so the jitted call compiles exactly once.
 """
 
@@ -87,13 +86,13 @@ class TrainingState:
 
 
 class Trainer(NamedTuple):
-    init: Callable  # key (or (S, 2) keys) -> TrainingState
+    init: Callable  # key (or (S, 2) keys with a seed axis) -> TrainingState
     reset: Callable  # ts -> (ts, env_state, buffer)
-    iteration: Callable  # the pure per-device iteration (the lax.scan body)
     train_call: Callable  # (ts, env_state, buffer) -> (ts, env_state, buffer, summary), jitted
-    policy_params: Callable  # ts of one seed -> params for policy_apply
+    policy_params: Callable  # ts of one seed (no seed axis) -> params for policy_apply
     mesh: Mesh
     num_seeds: int = 1
+    seed_axis: bool = False  # every state leaf carries a leading seed axis (always when num_seeds > 1)
 
 
 def tree_all_finite(tree) -> jax.Array:
@@ -122,14 +121,18 @@ def check_split(train: TrainConfig, sac: SACConfig, devices: int) -> None:
                           f"to train on {devices} devices")
 
 
-def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = None, num_seeds: int = 1) -> Trainer:
+def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = None, num_seeds: int = 1,
+                 seed_axis: bool = False) -> Trainer:
     """Build the pure training functions for ``env`` (single-env ``reset``/``step``, vmapped
     here; an env that does not reset itself is wrapped in :class:`xuav_jax.wrappers.AutoReset`).
 
     ``mesh``: a 1-D mesh over axis :data:`xuav_jax.parallel.AXIS` (default: the first device)
     whose devices share the envs, the replay and each batch; ``DeviceError`` if they do not
     divide ``num_envs``, ``batch_size`` (and ``replay_capacity`` by ``num_envs``).
-    ``num_seeds`` > 1: that many independent runs in one program (one device).
+    ``num_seeds`` > 1: that many independent runs in one program (one device).  ``seed_axis``:
+    one seed's functions take and return its state with the leading seed axis too (size 1),
+    as the host loop (:mod:`xuav_jax.sac.loop`) holds every run; the compiled per-device
+    program is the one-seed one, the axis added and removed around it.
     """
     from xuav_jax.wrappers import auto_reset
 
@@ -356,12 +359,22 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
         init = jax.jit(init_local, out_shardings=replicated)  # one compilation instead of eager op dispatches
         reset = dp.jit(reset_local, REPLICATED, specs)
         train_call = dp.jit(train_call_local, specs, (*specs, REPLICATED), donate_argnums=(0, 1, 2))
+        if seed_axis:  # the same per-device program, with the seed axis (size 1) added and removed inside the jit
+            init_one, reset_one, call_one = init, reset, train_call
+            init = jax.jit(lambda keys: add_seed_axis(init_one(keys[0])))
+            reset = jax.jit(lambda ts: add_seed_axis(reset_one(seed_state(ts, 0))))
+            train_call = jax.jit(lambda *carry: add_seed_axis(call_one(*seed_state(carry, 0))), donate_argnums=(0, 1, 2))
     else:
         init = jax.jit(jax.vmap(init_local))
         reset = jax.jit(jax.vmap(reset_local))
         train_call = jax.jit(jax.vmap(train_call_local), donate_argnums=(0, 1, 2))
-    return Trainer(init=init, reset=reset, iteration=iteration, train_call=train_call,
-                   policy_params=policy_params, mesh=mesh, num_seeds=num_seeds)
+    return Trainer(init=init, reset=reset, train_call=train_call, policy_params=policy_params, mesh=mesh,
+                   num_seeds=num_seeds, seed_axis=seed_axis or num_seeds > 1)
+
+
+def add_seed_axis(tree):
+    """``tree`` with a leading seed axis of size 1 on every leaf."""
+    return jax.tree.map(lambda x: x[None], tree)
 
 
 def seed_state(ts, index: int):
