@@ -1,8 +1,13 @@
-"""Every command line, every bad input a user can make: one line on stderr, exit status 2, and
-nothing written before is damaged.  One table per command; the commands run in process."""
+"""Every command line, every bad input a user can make: one line on stderr, exit status 2,
+nothing written before is damaged, and nothing is created: every row runs in a fresh, empty
+working folder, which must stay empty, and no ``--out``/``--glb``/``--video``/``--run-dir``
+target it names may appear.  One table per command; the commands run in process."""
 
 import hashlib
 import importlib
+import json
+import os
+import shutil
 import zipfile
 from pathlib import Path
 
@@ -13,8 +18,9 @@ from xuav_jax import features
 
 
 def _digest(folder: Path) -> dict:
-    """Every file's SHA-256 under ``folder`` (what a bad call must leave alone)."""
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.rglob("*")) if p.is_file()}
+    """Every file's SHA-256 and every folder under ``folder`` (what a bad call must leave alone)."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "folder"
+            for p in sorted(folder.rglob("*"))}
 
 
 @pytest.fixture(scope="module")
@@ -36,16 +42,77 @@ def files(tmp_path_factory, small_recording):
         buf = io.BytesIO()
         np.save(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
         z.writestr("obs.npy", buf.getvalue())
+    steps = rec["obs"].shape[0]
+    for name, values in {
+        "nan_obs": {"obs": _poke(rec["obs"], (0, 0, 0), np.nan)},
+        "inf_action": {"action": _poke(rec["action"], (1, 2, 0), np.inf)},
+        "nan_xy": {"xy": _poke(rec["xy"], (0, 1, 1), np.nan)},
+        "outcome_9": {"outcome": _poke(rec["outcome"], (1,), 9)},
+        "outcome_negative": {"outcome": _poke(rec["outcome"], (0,), -1)},
+        "float_lengths": {"length": rec["length"].astype(np.float32)},
+    }.items():
+        np.savez(d / f"{name}.npz", **{**rec, **values})
+    if rec["length"].min() < steps:  # a NaN past a flight's last step is padding nobody reads: still a recording
+        np.savez(d / "nan_padding.npz", **{**rec, "obs": _poke(rec["obs"], (steps - 1, int(np.argmin(rec["length"])), 0), np.nan)})
+    _runs(d)
+    (d / "a_file").write_text("not a folder\n")
     (d / "not_a_policy.msgpack").write_bytes(b"\x00garbage")
     (d / "scene_without_obstacles.xml").write_text("<mujoco><worldbody><light/></worldbody></mujoco>")
     (d / "malformed.xml").write_text("<mujoco><worldbody><geom type='box'/></mujoco>")
     return d
 
 
-def _run(module: str, argv: list[str], capsys, files: Path) -> str:
+def _poke(a: np.ndarray, at: tuple, value) -> np.ndarray:
+    a = a.copy()
+    a[at] = value
+    return a
+
+
+def _runs(d: Path) -> None:
+    """Run folders ``release ship`` must refuse: each has every file, one of them bad."""
+    from flax import serialization
+
+    from xuav_jax.policy import default_policy
+
+    shipped = default_policy()
+    result = {"wall_clock_s": 12.5, "env_steps": 480000, "device": "cpu: cpu", "final_success_rate": 0.9,
+              "commands": ["python -m xuav_jax.train"]}
+
+    def make(name, result_text=None, policy=None):
+        run = d / name
+        run.mkdir()
+        shutil.copyfile(shipped.with_suffix(".json"), run / "policy.json")
+        (run / "policy.msgpack").write_bytes(policy if policy is not None else shipped.read_bytes())
+        (run / "result.json").write_text(result_text if result_text is not None else json.dumps(result))
+
+    make("good_run")
+    make("run_corrupt_result", result_text='{"wall_clock_s": 12.5, "env_st')
+    make("run_result_list", result_text="[1, 2]")
+    make("run_no_wall_clock", result_text=json.dumps({k: v for k, v in result.items() if k != "wall_clock_s"}))
+    make("run_nan_wall_clock", result_text=json.dumps({**result, "wall_clock_s": float("nan")}))
+    make("run_random_policy", policy=np.random.default_rng(1).bytes(5000))
+    content = serialization.msgpack_restore(shipped.read_bytes())
+    kernel = np.array(content["params"]["actor"]["params"]["hidden_0"]["kernel"])
+    kernel[3, 4] = np.nan
+    content["params"]["actor"]["params"]["hidden_0"]["kernel"] = kernel
+    make("run_nan_weights", policy=serialization.msgpack_serialize(content))
+    make("run_other_policy", result_text=json.dumps({**result, "policy_env_steps": 1000}))
+
+
+_TARGETS = ("--out", "--glb", "--video", "--run-dir")
+
+
+def _run(module: str, argv: list[str], capsys, files: Path, tmp_path: Path, monkeypatch) -> str:
+    """Run a bad call in a fresh working folder: one line, exit 2, nothing changed, nothing created."""
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    argv = [str(a).replace("{files}", str(files)) for a in argv]
+    targets = [Path(argv[i + 1]) for i, a in enumerate(argv[:-1]) if a in _TARGETS]
+    existed = {t: os.path.lexists(t) for t in targets}
     before = _digest(files)
     try:
-        code = importlib.import_module(module).main([str(a).replace("{files}", str(files)) for a in argv])
+        code = importlib.import_module(module).main(argv)
     except SystemExit as e:  # a script's parser exits (python -m gives the same status)
         code = e.code
     err = capsys.readouterr().err.strip().splitlines()
@@ -53,6 +120,9 @@ def _run(module: str, argv: list[str], capsys, files: Path) -> str:
     assert len(err) == 1 and err[0].startswith("error: "), (module, argv, err)
     assert "Traceback" not in err[0]
     assert _digest(files) == before, "a bad call changed a file it was given"
+    created = sorted(str(p.relative_to(cwd)) for p in cwd.rglob("*"))
+    assert not created, f"a bad call created {created} in the working folder"
+    assert not [t for t in targets if not existed[t] and os.path.lexists(t)], "a bad call created its output"
     return err[0]
 
 
@@ -73,6 +143,12 @@ EVAL = [
     (["--set", "env.max_steps=nan"], "env.max_steps must be an int"),
     (["--set", "env.goal_radius=nan"], "env.goal_radius must be a finite number"),
     (["--out", "/proc/nope/x"], "cannot write to /proc/nope/x"),
+    (["--out", "/proc"], "cannot write to /proc: /proc is not writable"),  # exists, unwritable (even for root)
+    (["--out", "{files}/a_file/eval"], "a_file is not a folder"),
+    (["--out", "{files}/a_file"], "a_file is not a folder"),
+    (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
+    (["--scene-seed", "4294967296"], "--scene-seed must be an integer in [0, 4294967295]"),
+    (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
 ]
 
 EXPLAIN = [
@@ -90,6 +166,18 @@ EXPLAIN = [
     (["--recording", "{files}/no_obs.npz"], "has no obs"),
     (["--recording", "{files}/ten_features.npz"], "10-feature observations"),
     (["--recording", "{files}/good.npz", "--out", "/proc/nope/x"], "cannot write to /proc/nope/x"),
+    (["--recording", "{files}/good.npz", "--out", "/proc"], "cannot write to /proc: /proc is not writable"),
+    (["--recording", "{files}/good.npz", "--out", "{files}/a_file/x"], "a_file is not a folder"),
+    (["--recording", "{files}/good.npz", "--all", "--out", "/proc/x"], "cannot write to /proc/x"),
+    (["--recording", "{files}/good.npz", "--all", "--out", "{files}/a_file/all"], "a_file is not a folder"),
+    (["--recording", "{files}/nan_obs.npz"], "nan_obs.npz has non-finite obs (episode 0, step 0)"),
+    (["--recording", "{files}/inf_action.npz"], "inf_action.npz has non-finite action (episode 2, step 1)"),
+    (["--recording", "{files}/nan_xy.npz"], "nan_xy.npz has non-finite xy (episode 1, step 0)"),
+    (["--recording", "{files}/outcome_9.npz", "--episode", "1"], "outcome_9.npz has outcome 9 for episode 1"),
+    (["--recording", "{files}/outcome_negative.npz"], "outcome_negative.npz has outcome -1 for episode 0"),
+    (["--recording", "{files}/float_lengths.npz"], "float32 lengths, not integers"),
+    (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
+    (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
 ]
 
 REPORT = [
@@ -100,6 +188,15 @@ REPORT = [
     (["--recording", "{files}/good.npz", "--out", "/proc/nope/r.html"], "cannot write /proc/nope/r.html"),
     (["--recording", "{files}/good.npz", "--no-html"], "--no-html leaves nothing to write"),
     (["--recording", "{files}/good.npz", "--video-size", "641x360"], "--video-size must be WIDTHxHEIGHT"),
+    (["--recording", "{files}/nan_obs.npz"], "nan_obs.npz has non-finite obs (episode 0, step 0)"),
+    (["--recording", "{files}/outcome_9.npz"], "outcome_9.npz has outcome 9 for episode 1"),
+    (["--recording", "{files}/nan_obs.npz", "--out", "{files}/new/r.html"], "has non-finite obs"),
+    (["--recording", "{files}/good.npz", "--out", "/proc/r.html"], "cannot write /proc/r.html: /proc is not writable"),
+    (["--recording", "{files}/good.npz", "--out", "{files}/a_file/r.html"], "a_file is not a folder"),
+    (["--recording", "{files}/good.npz", "--out", "{files}"], "it is a folder"),
+    (["--recording", "{files}/good.npz", "--glb", "{files}/a_file/s.glb"], "a_file is not a folder"),
+    (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
+    (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
 ]
 
 SCENES = [
@@ -107,6 +204,7 @@ SCENES = [
     (["--kind", "urban", "--seed", "-1", "--out", "x.xml"], "seed must be an integer"),
     (["--kind", "urban"], "--kind and --out are required"),
     (["--kind", "urban", "--out", "/proc/nope/x.xml"], "cannot write /proc/nope/x.xml"),
+    (["--kind", "urban", "--seed", "4294967296", "--out", "x.xml"], "seed must be an integer in [0, 4294967295]"),
     (["--check", "{files}/missing.xml"], "no such MJCF file"),
     (["--check", "{files}/malformed.xml"], "malformed MJCF"),
     (["--check", "{files}/scene_without_obstacles.xml"], "has no box, capsule or sphere obstacle"),
@@ -117,32 +215,46 @@ RELEASE = [
     (["ship", "--run", "{files}/no_run"], "does not exist: ship a finished run"),
     (["table", "--checkpoint", "/nonexistent/p.msgpack"], "does not exist"),
     (["table", "--episodes", "0"], "--episodes must be an integer"),
+    (["ship", "--run", "{files}/run_corrupt_result"], "result.json is not readable JSON (JSONDecodeError)"),
+    (["ship", "--run", "{files}/run_result_list"], "result.json is not a training result"),
+    (["ship", "--run", "{files}/run_no_wall_clock"], "result.json has no wall_clock_s"),
+    (["ship", "--run", "{files}/run_nan_wall_clock"], "result.json has an invalid wall_clock_s"),
+    (["ship", "--run", "{files}/run_random_policy"], "is corrupt or not a msgpack file"),
+    (["ship", "--run", "{files}/run_nan_weights"], "has non-finite weights"),
+    (["ship", "--run", "{files}/run_other_policy"], "the policy is not this run's"),
+    (["table", "--out", "/proc"], "cannot write to /proc: /proc is not writable"),
+    (["table", "--out", "{files}/a_file/table"], "a_file is not a folder"),
+    (["table", "--tag", "../x"], "--tag must be letters"),
+    (["table", "--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
+    (["table", "--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
 ]
 
 
 @pytest.mark.parametrize("argv, message", EVAL, ids=[" ".join(a) for a, _ in EVAL])
-def test_eval(argv, message, capsys, files):
-    assert message in _run("xuav_jax.eval", argv, capsys, files)
+def test_eval(argv, message, capsys, files, tmp_path, monkeypatch):
+    assert message in _run("xuav_jax.eval", argv, capsys, files, tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize("argv, message", EXPLAIN, ids=[" ".join(a) for a, _ in EXPLAIN])
-def test_explain(argv, message, capsys, files):
-    assert message in _run("xuav_jax.explain.__main__", ["--no-plots", *argv], capsys, files)
+def test_explain(argv, message, capsys, files, tmp_path, monkeypatch):
+    assert message in _run("xuav_jax.explain.__main__", ["--no-plots", *argv], capsys, files, tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize("argv, message", REPORT, ids=[" ".join(a) for a, _ in REPORT])
-def test_report(argv, message, capsys, files):
-    assert message in _run("xuav_jax.report.__main__", argv, capsys, files)
+def test_report(argv, message, capsys, files, tmp_path, monkeypatch):
+    assert message in _run("xuav_jax.report.__main__", argv, capsys, files, tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize("argv, message", SCENES, ids=[" ".join(a) for a, _ in SCENES])
-def test_scenes(argv, message, capsys, files):
-    assert message in _run("xuav_jax.scenes.__main__", argv, capsys, files)
+def test_scenes(argv, message, capsys, files, tmp_path, monkeypatch):
+    assert message in _run("xuav_jax.scenes.__main__", argv, capsys, files, tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize("argv, message", RELEASE, ids=[" ".join(a) or "(none)" for a, _ in RELEASE])
-def test_release(argv, message, capsys, files):
-    assert message in _run("xuav_jax.release", argv, capsys, files)
+def test_release(argv, message, capsys, files, tmp_path, monkeypatch):
+    # a row that got through would ship over the package's policy: ship to a scratch one instead
+    monkeypatch.setattr("xuav_jax.release.default_policy", lambda: tmp_path / "shipped" / "suburban_sac.msgpack")
+    assert message in _run("xuav_jax.release", argv, capsys, files, tmp_path, monkeypatch)
 
 
 def test_a_failed_eval_keeps_the_previous_recording(tmp_path, capsys, files):
@@ -158,6 +270,75 @@ def test_a_failed_eval_keeps_the_previous_recording(tmp_path, capsys, files):
     assert recording.read(out / "episodes.npz")["obs"].shape[-1] == features.NUM_FEATURES
 
 
+def test_a_finished_run_ships(tmp_path, files):
+    """The run ``release ship`` accepts: its policy and card land whole, mode 0644, and load."""
+    from xuav_jax import policy
+    from xuav_jax.release import ship
+
+    target = tmp_path / "assets" / "suburban_sac.msgpack"
+    (tmp_path / "assets").mkdir()
+    (tmp_path / "assets" / ".suburban_sac.msgpack.x1y2.tmp").write_bytes(b"left by a killed ship")
+    card = ship(files / "good_run", "test", "abc123", target=target)
+    assert card["training_wall_clock_s"] == 12.5 and card["git_commit"] == "abc123"
+    assert target.read_bytes() == (files / "good_run" / "policy.msgpack").read_bytes()
+    assert sorted(p.name for p in target.parent.iterdir()) == ["suburban_sac.json", "suburban_sac.msgpack"]
+    mode = 0o666 & ~_umask()
+    assert {p.stat().st_mode & 0o777 for p in target.parent.iterdir()} <= {mode, 0o644}
+    policy.load("sac", str(target))
+
+
+def test_table_writes_its_files_once_the_rows_are_in(tmp_path, monkeypatch, capsys):
+    """``release table`` (rows faked): its folder is made after the rows, its files whole and 0644."""
+    from xuav_jax import release
+
+    card = tmp_path / "shipped" / "suburban_sac.json"
+    card.parent.mkdir()
+    card.write_text('{"format": "x"}')
+    monkeypatch.setattr(release, "default_policy", lambda: card.with_suffix(".msgpack"))
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "results" / "new"
+
+    def rows(checkpoint, episodes, seed, straight, out_dir, quiet):
+        assert not out.exists(), "the output folder was made before the work"
+        (out_dir / "suburban_committed").mkdir(parents=True)
+        (out_dir / "suburban_committed" / "topview.png").write_bytes(b"png")
+        return [{"label": "suburban", "policy": "sac", "counts": dict.fromkeys(("success", "crash", "time_limit",
+                 "out_of_bounds"), 1), "success_rate": 0.25}]
+
+    monkeypatch.setattr(release, "table_rows", rows)
+    assert release.main(["table", "--out", str(out), "--episodes", "4"]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == ["table.json", "table.md", "topview_suburban.png"]
+    assert json.loads(card.read_text())["success_rates"] == {"table suburban": 0.25}
+    assert {p.stat().st_mode & 0o777 for p in [*out.iterdir(), card]} <= {0o666 & ~_umask(), 0o644}
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_recorded_values_past_a_flight_are_not_checked(files):
+    """Only the steps a flight has are checked: what follows its end is padding nobody reads."""
+    from xuav_jax import recording
+
+    if not (files / "nan_padding.npz").exists():
+        pytest.skip("every flight of the small recording runs to the time limit")
+    assert np.isnan(recording.read(files / "nan_padding.npz")["obs"]).any()
+
+
+def test_eval_removes_what_a_killed_write_left(tmp_path, capsys, files):
+    """``.episodes.npz.*.tmp`` of a killed eval goes on the next start (before the policy is even loaded)."""
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / ".episodes.npz.abc123.tmp").write_bytes(b"half a recording")
+    (out / "notes.tmp").write_text("not ours")
+    assert importlib.import_module("xuav_jax.eval").main(["--out", str(out), "--checkpoint", str(files / "not_a_policy.msgpack")]) == 2
+    capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == ["notes.tmp"]
+
+
 EXPERIMENTS = [
     ("experiments.crash_report", ["{files}/truncated.npz"], "not a readable episodes.npz"),
     ("experiments.crash_report", ["{files}/good.npz", "--bogus"], "unrecognized arguments"),
@@ -166,15 +347,16 @@ EXPERIMENTS = [
     ("experiments.bench_env", ["--envs", "0"], "env counts must be positive integers"),
     ("experiments.select_policy", ["--candidates", "/nonexistent.msgpack"], "no such policy file"),
     ("experiments.explanation_trust", ["--method", "lime"], "unknown method"),
-    ("experiments.seeds_table", ["--seeds", ""], "--seeds must be distinct non-negative integers"),
-    ("experiments.seeds_table", ["--seeds", "0,0"], "--seeds must be distinct non-negative integers"),
-    ("experiments.seeds_table", ["--preset", "tpu"], "preset"),
-    ("experiments.seeds_table", ["--set", "train.total_env_steps=100"], "must exceed train.learning_starts"),
-    ("experiments.seeds_table", ["--seeds", "0-999", "--run-dir", "{files}/../seeds_run"], "replay"),
+    ("xuav_jax.release", ["seeds", "--seeds", ""], "--seeds must be distinct integers"),
+    ("xuav_jax.release", ["seeds", "--seeds", "0,0"], "--seeds must be distinct integers"),
+    ("xuav_jax.release", ["seeds", "--seeds", "0-99999999999"], "--seeds must be distinct integers"),
+    ("xuav_jax.release", ["seeds", "--preset", "tpu"], "preset"),
+    ("xuav_jax.release", ["seeds", "--set", "train.total_env_steps=100"], "must exceed train.learning_starts"),
+    ("xuav_jax.release", ["seeds", "--seeds", "0-999", "--runs-dir", "{files}/../seeds_run"], "replay"),
 ]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("module, argv, message", EXPERIMENTS, ids=[f"{m} {' '.join(a)}" for m, a, _ in EXPERIMENTS])
-def test_experiments(module, argv, message, capsys, files):
-    assert message in _run(module, argv, capsys, files)
+def test_experiments(module, argv, message, capsys, files, tmp_path, monkeypatch):
+    assert message in _run(module, argv, capsys, files, tmp_path, monkeypatch)

@@ -8,11 +8,18 @@ errors, :func:`main` for the errors the program raises (:data:`USER_ERRORS`).
 from __future__ import annotations
 
 import argparse
+import glob
 import math
+import os
 import sys
+import tempfile
+from pathlib import Path
 from typing import Callable, Sequence
 
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed
+MAX_EPISODES = 20_000
+"""the most episodes one command flies or re-flies (eval, explain, report, release table): the
+recording keeps every step, about 70 kB an episode, so 20,000 is about 1.4 GB"""
 
 
 class UsageError(Exception):
@@ -67,9 +74,68 @@ def int_list(text: str) -> list[int]:
     return values
 
 
-seed = integer(0, MAX_SEED, "a seed")
+def seed_type(what: str = "a seed"):
+    """argparse type of every seed on every command (goal, layout, training): ``0 <= seed < 2**32``."""
+    return integer(0, MAX_SEED, what)
+
+
+seed = seed_type()
+episodes = integer(1, MAX_EPISODES, "--episodes")
+"""argparse type of every episode count on every command: ``1 .. MAX_EPISODES``"""
 positive = integer(1, None, "the value")
 non_negative = integer(0, None, "the value")
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = Path(os.path.abspath(path))
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def writable_folder(path, what: str | None = None) -> Path:
+    """``path`` if it is, or can be made, a folder this process can write files in; else a
+    ``UsageError`` naming it.  Creates nothing (a probe file in the nearest existing folder is
+    removed at once): call it before the work, make the folder when the first file is written."""
+    path = Path(path)
+    name = what or str(path)
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise UsageError(f"cannot write to {name}: {base} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=base, prefix=".xuav-write-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise UsageError(f"cannot write to {name}: {base} is not writable ({e.strerror or e})") from None
+    return path
+
+
+def writable_file(path, what: str | None = None) -> Path:
+    """``path`` if a file can be written there (its folder by :func:`writable_folder`); creates nothing."""
+    path = Path(path)
+    name = what or str(path)
+    if path.is_dir():
+        raise UsageError(f"cannot write {name}: it is a folder")
+    try:
+        writable_folder(path.parent, name)
+    except UsageError as e:
+        raise UsageError(str(e).replace("cannot write to ", "cannot write ", 1)) from None
+    if path.exists() and not os.access(path, os.W_OK):
+        raise UsageError(f"cannot write {name}: it is read-only")
+    return path
+
+
+def remove_stale_temps(*outputs) -> None:
+    """Remove the temporary files a killed atomic write of ``outputs`` left (``.<name>.*.tmp*``)."""
+    for out in outputs:
+        out = Path(out)
+        if out.parent.is_dir():
+            for stale in out.parent.glob(f".{glob.escape(out.name)}.*.tmp*"):
+                try:
+                    stale.unlink()
+                except OSError:
+                    pass
 
 
 def add_set_argument(parser: argparse.ArgumentParser, scope: str = "env") -> None:

@@ -16,17 +16,17 @@ from pathlib import Path
 from xuav_jax import cli
 from xuav_jax.scenes.layout import SCENE_KINDS
 
-MAX_EPISODES = 20_000
+MAX_EPISODES = cli.MAX_EPISODES
 
 
 def build_parser():
     p = cli.OneLineParser(prog="python -m xuav_jax.eval", description=__doc__.split("\n\n")[0].strip("`"))
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="scene to evaluate on")
-    p.add_argument("--episodes", type=cli.integer(1, MAX_EPISODES, "--episodes"), default=100,
+    p.add_argument("--episodes", type=cli.episodes, default=100,
                    help=f"episodes, flown in parallel in batches of 4096 (at most {MAX_EPISODES}: the recording "
                         "keeps every step, about 70 kB an episode)")
     p.add_argument("--seed", type=cli.seed, default=0, help="goal/heading seed: same seed, same table")
-    p.add_argument("--scene-seed", type=cli.integer(0, cli.MAX_SEED, "--scene-seed"), default=None,
+    p.add_argument("--scene-seed", type=cli.seed_type("--scene-seed"), default=None,
                    help="evaluate on the layout `python -m xuav_jax.scenes --seed N` makes (default: the committed scene)")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the shipped policy)")
     p.add_argument("--policy", default="sac", choices=("sac", "straight"), help="the SAC policy or the fly-straight baseline")
@@ -48,10 +48,9 @@ def run(args) -> int:
         args.scene if args.scene_seed is None else f"{args.scene}_seed{args.scene_seed}")
     if args.checkpoint and not Path(args.checkpoint).is_file():
         raise cli.UsageError(f"checkpoint {args.checkpoint} does not exist")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise cli.UsageError(f"cannot write to {out}: {e.strerror}") from None
+    cli.writable_folder(out)  # before any compilation; evaluate makes the folder when it writes
+    cli.remove_stale_temps(*(out / f"{stem}{tag}.{ext}" for stem, ext in (("episodes", "npz"), ("table", "json"))
+                             for tag in ("", "_straight")))
     row = evaluate(config, args.episodes, args.seed, args.policy, args.checkpoint, out, quiet=args.quiet,
                    devices=args.devices)
     print(format_table([row]))

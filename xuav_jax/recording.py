@@ -5,7 +5,8 @@ per episode: ``goal`` (N, 2), ``outcome`` (N,) (index into ``outcome_names``), `
 and the provenance: ``scene``, ``scene_seed`` (-1 = the committed scene), ``seed``, ``policy``,
 ``checkpoint``, ``checkpoint_sha256``.  Writes are atomic (a killed ``eval`` leaves the previous
 file whole); :func:`read` checks everything and raises :class:`RecordingError` (one line) for
-a file that is missing, truncated, not a recording, or of other features than these.
+a file that is missing, truncated, not a recording, of other features than these, or whose
+flights hold a non-finite value or an outcome that is not an index of ``outcome_names``.
 """
 
 from __future__ import annotations
@@ -69,4 +70,37 @@ def read(path) -> dict:
         what = f"{obs.shape[-1]}-feature observations" if obs.ndim == 3 else "arrays of the wrong shape"
         raise RecordingError(f"recording {path} does not fit this version ({what}; expected {features.NUM_FEATURES} "
                              "features per step); re-run python -m xuav_jax.eval")
+    _check_values(path, rec)
     return rec
+
+
+def _check_values(path: Path, rec: dict) -> None:
+    """``RecordingError`` unless every recorded value of every flight's steps is finite and every
+    outcome is an index into ``outcome_names``."""
+    for name in ("outcome", "length"):
+        if not np.issubdtype(rec[name].dtype, np.integer):
+            raise RecordingError(f"recording {path} has {rec[name].dtype} {name}s, not integers; re-run python -m xuav_jax.eval")
+    if "outcome_names" in rec:
+        names = [str(n) for n in np.atleast_1d(rec["outcome_names"])]
+    else:
+        from xuav_jax.env import OUTCOMES
+
+        names = list(OUTCOMES)
+    bad = np.flatnonzero((rec["outcome"] < 0) | (rec["outcome"] >= len(names)))
+    if bad.size:
+        k = int(bad[0])
+        raise RecordingError(f"recording {path} has outcome {int(rec['outcome'][k])} for episode {k}, not an index of "
+                             f"its {len(names)} outcomes ({', '.join(names)}); re-run python -m xuav_jax.eval")
+    steps = rec["obs"].shape[0]
+    flying = np.arange(steps)[:, None] < rec["length"][None, :]  # (T, N): the steps each flight has
+    posed = np.arange(steps + 1)[:, None] <= rec["length"][None, :]  # (T + 1, N): its poses
+    for name, mask in (("obs", flying), ("action", flying), ("xy", posed), ("yaw", posed),
+                       ("goal", np.ones(rec["goal"].shape[:1], bool))):
+        a = np.asarray(rec[name])
+        if not np.issubdtype(a.dtype, np.number):
+            raise RecordingError(f"recording {path} has non-numeric {name}; re-run python -m xuav_jax.eval")
+        finite = np.isfinite(a).reshape(a.shape[:mask.ndim] + (-1,)).all(-1) | ~mask
+        if not finite.all():
+            where = np.argwhere(~finite)[0]
+            at = f"episode {where[0]}" if mask.ndim == 1 else f"episode {where[1]}, step {where[0]}"
+            raise RecordingError(f"recording {path} has non-finite {name} ({at}); re-run python -m xuav_jax.eval")

@@ -50,13 +50,78 @@ def table_rows(checkpoint: str | None = None, episodes: int = 100, seed: int = 0
     return rows
 
 
-def ship(run: Path, trained_by: str, commit: str | None = None, target: Path | None = None, preset: str = "cpu") -> dict:
-    """Copy ``run``'s policy to the shipped policy (``target``, default the package's) with its card."""
+_SHIP_HINT = "ship a finished run (python -m xuav_jax.train)"
+
+
+def _finished_run(run: Path) -> tuple[dict, dict]:
+    """``(result, policy card)`` of the finished training run in ``run``: a readable ``result.json``
+    with what the card records, and a policy of this version that loads, matches its card and the
+    env's sizes, has finite weights and gives finite actions; else a ``UsageError`` naming the file."""
+    import math
+
+    import numpy as np
+
+    from xuav_jax import features
+    from xuav_jax.policy import numpy_forward
+    from xuav_jax.sac.checkpoint import CheckpointError, load_policy_params
+
     for name in ("policy.msgpack", "policy.json", "result.json"):
         if not (run / name).is_file():
-            raise cli.UsageError(f"{run / name} does not exist: ship a finished run (python -m xuav_jax.train)")
-    result = json.loads((run / "result.json").read_text())
-    card = json.loads((run / "policy.json").read_text())
+            raise cli.UsageError(f"{run / name} does not exist: {_SHIP_HINT}")
+    path = run / "result.json"
+    try:
+        result = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise cli.UsageError(f"{path} is not readable JSON ({type(e).__name__}): {_SHIP_HINT}") from None
+    if not isinstance(result, dict):
+        raise cli.UsageError(f"{path} is not a training result: {_SHIP_HINT}")
+    missing = [k for k in ("wall_clock_s", "env_steps", "device", "final_success_rate") if k not in result]
+    if missing:
+        raise cli.UsageError(f"{path} has no {', '.join(missing)}: not the result of a finished run; {_SHIP_HINT}")
+
+    def number(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    rate = result["final_success_rate"]
+    bad = [k for k, ok in (("wall_clock_s", number(result["wall_clock_s"]) and result["wall_clock_s"] >= 0),
+                           ("env_steps", isinstance(result["env_steps"], int) and result["env_steps"] > 0),
+                           ("device", isinstance(result["device"], str)),
+                           ("final_success_rate", rate is None or (number(rate) and 0 <= rate <= 1))) if not ok]
+    if bad:
+        raise cli.UsageError(f"{path} has an invalid {', '.join(bad)}: {_SHIP_HINT}")
+    try:
+        params, card = load_policy_params(run / "policy", features.NUM_FEATURES, features.NUM_ACTIONS)
+    except CheckpointError as e:
+        raise cli.UsageError(f"{e}: {_SHIP_HINT}") from None
+    import jax
+
+    leaves = [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(params)]
+    if not all(np.issubdtype(a.dtype, np.number) and np.isfinite(a).all() for a in leaves):
+        raise cli.UsageError(f"policy {run / 'policy.msgpack'} has non-finite weights: {_SHIP_HINT}")
+    try:
+        action = numpy_forward(jax.device_get(params), np.zeros((1, features.NUM_FEATURES), np.float32))
+        works = action.shape == (1, features.NUM_ACTIONS) and bool(np.isfinite(action).all())
+    except (KeyError, TypeError, ValueError):
+        works = False
+    if not works:
+        raise cli.UsageError(f"policy {run / 'policy.msgpack'} is corrupt (its layers do not fit together): {_SHIP_HINT}")
+    chosen = result.get("policy_env_steps")
+    if chosen is not None and card.get("env_steps") is not None and chosen != card["env_steps"]:
+        raise cli.UsageError(f"{run / 'policy.json'} is of env step {card['env_steps']} but {path} chose the policy of "
+                             f"env step {chosen}: the policy is not this run's; {_SHIP_HINT}")
+    return result, card
+
+
+def ship(run: Path, trained_by: str, commit: str | None = None, target: Path | None = None, preset: str = "cpu") -> dict:
+    """Copy ``run``'s policy to the shipped policy (``target``, default the package's) with its card,
+    once :func:`_finished_run` has checked it and the target is writable."""
+    from xuav_jax.report import atomic_write_bytes
+
+    result, card = _finished_run(run)
+    target = Path(target or default_policy())
+    weights, card_path = target.with_suffix(".msgpack"), target.with_suffix(".json")
+    cli.writable_file(weights)
+    cli.writable_file(card_path)
     commit = commit or _git_commit()
     card.update({
         "trained_by": trained_by, "preset": preset, "training_commands": result.get("commands"), "git_commit": commit,
@@ -64,11 +129,11 @@ def ship(run: Path, trained_by: str, commit: str | None = None, target: Path | N
         "device": result["device"],
         "success_rates": {"suburban training layouts, final evaluation": result["final_success_rate"]},
     })
-    target = Path(target or default_policy())
     target.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(run / "policy.msgpack", target.with_suffix(".msgpack"))
-    card["weights"] = target.with_suffix(".msgpack").name
-    target.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
+    cli.remove_stale_temps(weights, card_path)
+    atomic_write_bytes(weights, (run / "policy.msgpack").read_bytes())
+    card["weights"] = weights.name
+    atomic_write_bytes(card_path, (json.dumps(card, indent=2) + "\n").encode())
     return card
 
 
@@ -90,7 +155,7 @@ def build_parser() -> cli.OneLineParser:
     s.add_argument("--preset", default="cpu", help="the preset the run was trained with, for the card (default cpu)")
     t = sub.add_parser("table", help="Table I of a policy on every row")
     t.add_argument("--checkpoint", default=None, help="policy (default: the shipped one; its card records the rows)")
-    t.add_argument("--episodes", type=cli.integer(1, 100_000, "--episodes"), default=100, help="episodes per row")
+    t.add_argument("--episodes", type=cli.episodes, default=100, help="episodes per row")
     t.add_argument("--seed", type=cli.seed, default=0, help="goal/heading seed")
     t.add_argument("--out", default="experiments/results", help="folder for table.json, table.md and the top views")
     t.add_argument("--tag", default="", help="file names table_<tag>.*; another policy's table")
@@ -105,30 +170,39 @@ def run(args) -> int:
         return 0
     from xuav_jax.evaluation import format_table
 
+    from xuav_jax.report import atomic_write_bytes
+
     if args.checkpoint and not Path(args.checkpoint).is_file():
         raise cli.UsageError(f"checkpoint {args.checkpoint} does not exist")
-    out = Path(args.out)
+    if args.tag and (not all(c.isalnum() or c in "-_." for c in args.tag) or args.tag.startswith(".")):
+        raise cli.UsageError(f"--tag must be letters, digits, '-', '_' or '.' (not first), got {args.tag!r}")
+    # every output checked before the first evaluation; made once the rows are in
+    out = cli.writable_folder(Path(args.out))
+    runs = cli.writable_folder(Path("runs") / ("table" + (f"_{args.tag}" if args.tag else "")))
+    card_path = default_policy().with_suffix(".json")
+    if args.checkpoint is None:
+        cli.writable_file(card_path, f"the shipped policy's card {card_path} (pass --checkpoint for a table alone)")
+    stem = "table" + (f"_{args.tag}" if args.tag else "")
+    rows = table_rows(args.checkpoint, args.episodes, args.seed, straight=not args.no_straight, out_dir=runs, quiet=True)
+    command = "python -m xuav_jax.release " + " ".join(sys.argv[1:])
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise cli.UsageError(f"cannot write to {out}: {e.strerror}") from None
-    runs = Path("runs") / ("table" + (f"_{args.tag}" if args.tag else ""))
-    rows = table_rows(args.checkpoint, args.episodes, args.seed, straight=not args.no_straight, out_dir=runs, quiet=True)
-    stem = "table" + (f"_{args.tag}" if args.tag else "")
-    command = "python -m xuav_jax.release " + " ".join(sys.argv[1:])
-    (out / f"{stem}.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
-    (out / f"{stem}.md").write_text("```\n" + format_table(rows) + "\n```\n")
-    for scene in ("suburban", "urban"):
-        for tag in ("", "_straight"):
-            src = runs / f"{scene}_committed" / f"topview{tag}.png"
-            if src.is_file():
-                shutil.copyfile(src, out / f"topview_{scene}{tag}{'_' + args.tag if args.tag else ''}.png")
+    copies = {runs / f"{scene}_committed" / f"topview{tag}.png": out / f"topview_{scene}{tag}{'_' + args.tag if args.tag else ''}.png"
+              for scene in ("suburban", "urban") for tag in ("", "_straight")}
+    cli.remove_stale_temps(out / f"{stem}.json", out / f"{stem}.md", *copies.values())
+    atomic_write_bytes(out / f"{stem}.json", (json.dumps({"command": command, "rows": rows}, indent=2) + "\n").encode())
+    atomic_write_bytes(out / f"{stem}.md", ("```\n" + format_table(rows) + "\n```\n").encode())
+    for src, dst in copies.items():
+        if src.is_file():
+            atomic_write_bytes(dst, src.read_bytes())
     if args.checkpoint is None:  # the shipped policy's card records what it scored
-        card_path = default_policy().with_suffix(".json")
         card = json.loads(card_path.read_text())
         card.setdefault("success_rates", {}).update({f"table {r['label']}": r["success_rate"] for r in rows if r["policy"] == "sac"})
         card["table_command"] = command
-        card_path.write_text(json.dumps(card, indent=2) + "\n")
+        cli.remove_stale_temps(card_path)
+        atomic_write_bytes(card_path, (json.dumps(card, indent=2) + "\n").encode())
     print("\n" + format_table(rows))
     return 0
 

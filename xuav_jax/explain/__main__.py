@@ -45,7 +45,7 @@ def build_parser() -> OneLineParser:
     p.add_argument("--all", action="store_true", help="print every window with a distinguishable action (timeline)")
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recording names)")
-    p.add_argument("--episodes", type=cli.integer(1, 100_000, "--episodes"), default=100,
+    p.add_argument("--episodes", type=cli.episodes, default=100,
                    help="episodes of the evaluation to re-run when there is no recording")
     p.add_argument("--seed", type=cli.seed, default=0,
                    help="seed of the evaluation to re-run when there is no recording")
@@ -74,9 +74,14 @@ def _run(args) -> int:
     from xuav_jax.explain import distinguishable_windows, explain_window, nearest_windows
     from xuav_jax.explain.attribution import get_method, make_attribution
 
+    from xuav_jax.report import atomic_write_bytes
+
+    k = args.episode
+    out = Path(args.out) if args.out else Path("runs") / "explain" / args.scene / (
+        f"ep{k}_all" if args.all else f"ep{k}_w{args.window}")
+    cli.writable_folder(out)  # before the recording is read or re-flown; made when the first file is written
     rec, rec_path, checkpoint = load_recording(args)
     n_eps = rec["obs"].shape[1]
-    k = args.episode
     if k >= n_eps:
         raise UsageError(f"episode {k} is not in {rec_path} (episodes 0..{n_eps - 1})")
     length = int(rec["length"][k])
@@ -103,9 +108,9 @@ def _run(args) -> int:
                 continue
             rows.append(e.to_json())
             print(f"[{w:4d}-{w + ws - 1:4d}]  " + "\n              ".join(e.lines))
-        out = Path(args.out) if args.out else Path("runs") / "explain" / args.scene / f"ep{k}_all"
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "timeline.json").write_text(json.dumps({"episode": k, "window_size": ws, "windows": rows}, indent=2) + "\n")
+        _make(out, "timeline.json")
+        atomic_write_bytes(out / "timeline.json",
+                           (json.dumps({"episode": k, "window_size": ws, "windows": rows}, indent=2) + "\n").encode())
         print(f"({len(rows)} windows; wrote {out}/timeline.json)")
         return 0
 
@@ -120,11 +125,7 @@ def _run(args) -> int:
         where = " and ".join(f"--window {s} (steps {s}-{s + ws - 1})" for s in nearest)
         print(f"no distinguishable action in steps {w}-{w + ws - 1} (the flight is steady there); "
               + (f"nearest windows with one: {where}" if nearest else f"episode {k} has no window with one"))
-    out = Path(args.out) if args.out else Path("runs") / "explain" / args.scene / f"ep{k}_w{w}"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UsageError(f"cannot write to {out}: {err.strerror}") from None
+    _make(out, "explanation.json")
     payload = {"scene": args.scene, "episode": k, "recording": str(rec_path), "checkpoint": checkpoint,
                "method": method.name, "units": method.units,
                "reference": None if reference is None else dict(zip(features.FEATURE_NAMES, map(float, reference))),
@@ -148,9 +149,18 @@ def _run(args) -> int:
         plot_gradients(e.gradients, e.chosen, e.classes, out / "gradients.png",
                        f"episode {k}, steps {w}-{w + ws - 1}, {method.name}", quantity)
         payload["highlighted"] = {features.FEATURE_NAMES[i]: int(m.sum()) for i, m in masks.items()}
-    (out / "explanation.json").write_text(json.dumps(payload, indent=2) + "\n")
+    atomic_write_bytes(out / "explanation.json", (json.dumps(payload, indent=2) + "\n").encode())
     print(f"(wrote {out}/)")
     return 0
+
+
+def _make(out: Path, name: str) -> None:
+    """Make ``out`` (checked writable before the work) and remove what a killed write of ``name`` left."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot write to {out}: {err.strerror}") from None
+    cli.remove_stale_temps(out / name)
 
 
 if __name__ == "__main__":

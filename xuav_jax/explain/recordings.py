@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from xuav_jax.cli import UsageError
+from xuav_jax.cli import UsageError, writable_folder
 from xuav_jax.explain.attribution import REFERENCES
 
 
@@ -36,12 +36,13 @@ def parse_reference(text: str, rec: dict) -> np.ndarray:
 
 
 def _simulate(scene: str, episodes: int, seed: int, overrides, path: Path, checkpoint: str | None) -> None:
-    from xuav_jax import tree
+    from xuav_jax import cli, tree
     from xuav_jax.config import Config
     from xuav_jax.env import EnvConfig
     from xuav_jax.evaluation import evaluate
 
     config = tree.apply(Config(env=EnvConfig(scene=scene)), overrides, allowed=("env.",)).env
+    cli.remove_stale_temps(path)
     evaluate(config, episodes, seed, "sac", checkpoint, path.parent, quiet=True, plot=False)
 
 
@@ -79,6 +80,7 @@ def load(scene: str, recording: str | None = None, checkpoint: str | None = None
     if not path.exists():
         if recording:
             raise UsageError(f"recording {path} does not exist")
+        writable_folder(path.parent)  # before the evaluation is flown
         print(f"no recording at {path}: re-running the evaluation ({episodes} episodes, seed {seed}){what} ...", file=sys.stderr)
         _simulate(scene, episodes, seed, overrides, path, checkpoint)
     rec = _read(path)
@@ -87,6 +89,7 @@ def load(scene: str, recording: str | None = None, checkpoint: str | None = None
         if recording:
             raise UsageError(f"recording {path} was not flown by the weights in {chosen}; "
                              "re-run python -m xuav_jax.eval with them, or pass the --checkpoint that flew it")
+        writable_folder(path.parent)
         print(f"the recording at {path} was flown by other weights than {chosen}: re-running the evaluation "
               f"({episodes} episodes, seed {seed}) ...", file=sys.stderr)
         _simulate(scene, episodes, seed, overrides, path, chosen)

@@ -17,7 +17,6 @@ every frame to MP4 (MuJoCo offscreen: EGL, else OSMesa).  ``--no-html`` skips th
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -54,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recording names)")
-    p.add_argument("--episodes", type=cli.integer(1, None, "--episodes"), default=100,
+    p.add_argument("--episodes", type=cli.episodes, default=100,
                    help="episodes of the evaluation to re-run when there is no recording")
     p.add_argument("--seed", type=cli.seed, default=0, help="seed of the evaluation to re-run when there is no recording")
     p.add_argument("--out", default=None, help="the HTML file (default runs/report/<scene>/report.html)")
@@ -72,15 +71,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _writable(path: Path) -> Path:
-    """``path`` once its folder exists and is writable; else a UsageError naming it."""
+    """``path`` if it can be written (its folder made if missing); else a UsageError naming it.
+    Creates nothing: :func:`_make` makes the folder once every input has been checked."""
+    return cli.writable_file(path)
+
+
+def _make(path: Path) -> Path:
+    """``path``'s folder, made now that the inputs are checked, without what a killed write left there."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UsageError(f"cannot write {path}: {e.strerror}") from None
-    if path.is_dir():
-        raise UsageError(f"cannot write {path}: it is a folder")
-    if not os.access(path.parent, os.W_OK):
-        raise UsageError(f"cannot write {path}: its folder is not writable")
+    cli.remove_stale_temps(path)
     return path
 
 
@@ -184,20 +186,20 @@ def _run(args) -> int:
 
         manifest, blob = payload(rec, explained, model, meta, args.window_size)
         data = page(manifest, blob, f"Flight report: {meta['scene_label']}")
-        atomic_write_bytes(html_path, data)
+        atomic_write_bytes(_make(html_path), data)
         print(f"wrote {html_path} ({len(data) / 1e6:.1f} MB, {n_eps} flights, {sum(map(len, explained.values()))} "
               f"windows explained in {t_explain:.1f} s); open it in a browser")
     if glb_path:
         from xuav_jax.report.glb import scene_glb
 
         data = scene_glb(model, rec, highlight=k)
-        atomic_write_bytes(glb_path, data)
+        atomic_write_bytes(_make(glb_path), data)
         print(f"wrote {glb_path} ({len(data) / 1e6:.1f} MB glTF binary: obstacles and {n_eps} flights)")
     if video_path:
         from xuav_jax.report.video import render_episode
 
         steps = int(rec["length"][k]) if args.video_steps is None else min(args.video_steps, int(rec["length"][k]))
-        stats = render_episode(model, rec, k, explained[k], video_path, backend, size=args.video_size,
+        stats = render_episode(model, rec, k, explained[k], _make(video_path), backend, size=args.video_size,
                                steps=steps, window_size=args.window_size, label=meta["scene_label"], quiet=args.quiet)
         print(f"wrote {video_path} ({stats['frames']} frames at {args.video_size[0]}x{args.video_size[1]} in "
               f"{stats['seconds']:.1f} s with {backend})")
