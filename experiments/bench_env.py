@@ -1,13 +1,13 @@
-"""Benchmark the full environment step (physics + depth grid + reward), culled vs brute force.
+"""Benchmark the full environment step (physics + depth grid + reward): both cameras, and brute force.
 
 ``python -m experiments.bench_env`` (or ``make bench``) times ``jit(vmap(env.step))`` on the
-suburban scene at several env counts with the culled depth camera and, in the same run, the
-same step with brute-force ``mjx.ray`` over every geom (the ray camera's rays).
-``--cameras exact,rays`` times each named camera method (``depth.CameraConfig.method``: the
-exact cells, the 60 x 15 ray camera) side by side, alternating at each env count
-(``--rounds`` times, each program compiled once), so that they share the machine's state;
-``culled`` in the JSON is the first camera's (the default: ``exact``).  Steps run ``--scan``
-at a time under ``lax.scan`` (one dispatch per chunk) with random actions, after a warm-up of three calls.
+suburban scene at several env counts with each culled depth camera named by ``--cameras``
+(``depth.CameraConfig.method``; default ``exact,rays``: the exact cells, then the 60 x 15 ray
+camera) side by side, alternating at each env count (``--rounds`` times, each program
+compiled once), so that they share the machine's state; ``culled`` in the JSON is the first
+camera's.  In the same run (unless ``--no-bruteforce``) it times the same step with
+brute-force ``mjx.ray`` over every geom (the ray camera's rays).  Steps run ``--scan`` at a
+time under ``lax.scan`` (one dispatch per chunk) with random actions, after a warm-up of three calls.
 Writes ``experiments/results/bench_env.json`` (or ``--out``), naming the device and settings.
 The script runs unchanged on a GPU; pass larger ``--envs`` there.
 
@@ -20,7 +20,6 @@ devices first: ``XLA_FLAGS=--xla_force_host_platform_device_count=2 make bench A
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import platform
 import sys
@@ -33,8 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xuav_jax import depth
-from xuav_jax.env import make_env
+from xuav_jax import depth, tree
+from xuav_jax.env import EnvConfig, make_env
 from xuav_jax.parallel import REPLICATED, SPLIT, DataParallel, DeviceError, device_mesh
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -129,21 +128,21 @@ def main(argv=None) -> int:
     p.add_argument("--envs", type=_ints, default=None,
                    help="comma-separated env counts (culled; default 1,64,256,1024, those the devices divide)")
     p.add_argument("--bruteforce-envs", type=_ints, default=None,
-                   help="comma-separated env counts for the brute-force step (default as --envs)")
+                   help="comma-separated env counts for the brute-force step (default 1,64,256,1024, those the devices divide)")
     p.add_argument("--scan", type=int, default=10, help="env steps per jitted call")
     p.add_argument("--min-seconds", type=float, default=3.0, help="time each configuration at least this long")
     p.add_argument("--bruteforce-chunk", type=int, default=64,
                    help="brute force vmaps this many envs at a time (memory); 0 = all")
     p.add_argument("--no-bruteforce", action="store_true", help="skip the brute-force comparison")
-    p.add_argument("--cameras", default="exact",
+    p.add_argument("--cameras", default="exact,rays",
                    help="comma-separated camera methods to time side by side (exact, rays); the first is 'culled'")
     p.add_argument("--rounds", type=int, default=1, help="alternate the cameras this many times at each env count")
     p.add_argument("--devices", type=int, default=None, metavar="N",
                    help="split the envs over N local devices (default: all); every env count must be a multiple of N")
     p.add_argument("--out", default=str(RESULTS / "bench_env.json"), help="result JSON path")
     args = p.parse_args(argv)
-    if args.scan < 1 or args.min_seconds <= 0 or args.rounds < 1:
-        p.error("--scan and --rounds must be >= 1 and --min-seconds > 0")
+    if args.scan < 1 or not args.min_seconds >= 0 or args.rounds < 1:
+        p.error("--scan and --rounds must be >= 1 and --min-seconds >= 0 (0: one timed call)")
     cameras = [c for c in args.cameras.split(",") if c]
     if not cameras or any(c not in depth.METHODS for c in cameras) or len(set(cameras)) < len(cameras):
         p.error(f"--cameras must name distinct methods among {', '.join(depth.METHODS)}, got {args.cameras!r}")
@@ -163,14 +162,18 @@ def main(argv=None) -> int:
     dev = jax.devices()[0]
     device = f"{dev.platform}: {dev.device_kind}" + (f" ({platform.processor() or platform.machine()}, "
                                                      f"{jax.local_device_count()} device(s))")
-    envs = {c: make_env(args.scene, camera=dataclasses.replace(depth.CameraConfig(), method=c)) for c in cameras}
+    base = EnvConfig(scene=args.scene)
+    envs = {c: make_env(tree.replace(base, "camera.method", c)) for c in cameras}
     env = envs[cameras[0]]
     cam = env.config.camera
     settings = {"scene": args.scene, "cameras": cameras, "rounds": args.rounds,
                 "rays": cam.num_rays, "ray_grid": [cam.rows, cam.cols],
                 "col_groups": cam.col_groups, "k_per_type": dict(zip(("box", "capsule", "sphere"), env.tables.k)),
                 "obstacle_geoms": int(sum(len(a["pos"]) for a in env.obstacles.values())),
-                "substeps": env.config.substeps, "scan": args.scan, "devices": devices, "jax": jax.__version__}
+                "k_per_type_by_camera": {c: [int(k) for k in e.tables.k] for c, e in envs.items()},
+                "substeps": env.config.substeps, "scan": args.scan, "min_seconds": args.min_seconds,
+                "bruteforce_chunk": None if args.no_bruteforce else args.bruteforce_chunk,
+                "devices": devices, "jax": jax.__version__}
     print(f"device: {device}\nsettings: {settings}")
     result = {"command": "python -m experiments.bench_env " + " ".join(argv if argv is not None else sys.argv[1:]),
               "device": device, "settings": settings, "culled": [], "cameras": {c: [] for c in cameras}, "bruteforce": []}
@@ -196,7 +199,7 @@ def main(argv=None) -> int:
         print("median env-steps/s: " + "; ".join(f"{c}: " + ", ".join(f"{n}: {v:,.0f}" for n, v in m.items())
                                                  for c, m in med.items()))
     if not args.no_bruteforce:
-        bf = make_env(args.scene, depth_mode="bruteforce")
+        bf = make_env(tree.replace(base, "depth_mode", "bruteforce"))
         for n in args.bruteforce_envs:
             r = time_step(bf, n, 1, args.min_seconds, chunk=args.bruteforce_chunk, devices=devices)
             result["bruteforce"].append(r)

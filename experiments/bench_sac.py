@@ -27,6 +27,12 @@ def main(argv=None) -> int:
     p.add_argument("--calls", type=int, default=3, help="timed calls per batch size")
     p.add_argument("--out", default=str(RESULTS / "bench_sac.json"), help="result JSON path")
     args = p.parse_args(argv)
+    try:
+        batch_sizes = [int(x) for x in args.batch_sizes.split(",") if x]
+    except ValueError:
+        p.error(f"--batch-sizes must be comma-separated integers, got {args.batch_sizes!r}")
+    if not batch_sizes or min(batch_sizes) < 1 or min(args.num_envs, args.updates, args.calls) < 1:
+        p.error("--batch-sizes, --num-envs, --updates and --calls must be positive")
     import jax
 
     from xuav_jax.env import make_env
@@ -36,10 +42,15 @@ def main(argv=None) -> int:
 
     env = make_env("suburban")
     dev = jax.devices()[0]
+    sac = PRESETS["cpu"].sac  # the networks the timed updates train, as the preset sets them
+    nets = ", ".join(f"{k} {getattr(sac, k)}" for k in ("actor_hidden", "critic_hidden", "num_critics", "critic_layer_norm")
+                     if hasattr(sac, k))
     out = {"command": "python -m experiments.bench_sac " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "device": f"{dev.platform}: {dev.device_kind}", "networks": "actor 256x256, twin critics 256x256 (the cpu preset: no LayerNorm)",
+           "device": f"{dev.platform}: {dev.device_kind}", "networks": nets + " (the cpu preset)",
+           "settings": {"scene": "suburban", "num_envs": args.num_envs, "updates_per_iteration": args.updates,
+                        "iterations_per_call": 10, "timed_calls": args.calls, "jax": jax.__version__},
            "rows": []}
-    for bs in [int(x) for x in args.batch_sizes.split(",")]:
+    for bs in batch_sizes:
         cfg = tree.replace_by_name(PRESETS["cpu"], num_envs=args.num_envs, updates_per_iteration=args.updates,
                                    iterations_per_call=10, batch_size=bs, learning_starts=0,
                                    replay_capacity=max(4 * bs, 65536))
@@ -66,7 +77,9 @@ def main(argv=None) -> int:
         out["rows"].append(row)
         print(f"batch {bs:6d}: {row['updates_per_s']:9.0f} updates/s  {row['ms_per_update']:.3f} ms/update  "
               f"{row['samples_per_s'] / 1e6:.2f} M samples/s", flush=True)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {args.out}")
     return 0
 
 

@@ -4,9 +4,11 @@
 ``jit(vmap)`` and ``lax.scan`` as ``bench_env`` does (random poses and actions, three warm-up
 calls first):
 
-* ``full``: the whole ``env.step`` (physics, depth grid, obstacle distance, reward, reset);
+* ``full``: the whole ``env.step`` (physics, depth grid, obstacle distance, reward, reset),
+  timed by :func:`experiments.bench_env.time_step` (the program ``bench_env`` times, one device);
 * ``physics``: the ``substeps`` MJX steps of one control step alone;
-* ``depth``: the culled depth grid alone (cull + cast + grid), with each ``--selection`` mode;
+* ``depth``: the culled depth grid alone (``depth.grid_features``: cull + the camera's depth +
+  grid), with each ``--selection`` mode, for the ``--camera`` method (default ``exact``);
 * ``cull``: the culling alone (view test + selection);
 * ``nearest_obstacle``: the eq. (5) distance alone.
 
@@ -34,12 +36,13 @@ from xuav_jax import cli
 import jax
 import jax.numpy as jnp
 
-from experiments.bench_env import _ints
-from xuav_jax import depth
-from xuav_jax.env import make_env
+from experiments.bench_env import _ints, time_step
+from xuav_jax import depth, tree
+from xuav_jax.env import EnvConfig, make_env
 from xuav_jax.scenes.layout import WORKSPACE_HALF
 
 RESULTS = Path(__file__).resolve().parent / "results"
+FULL_STEP = object()  # a part timed by bench_env.time_step
 
 
 def _time(run, carry, key, min_seconds: float) -> tuple[float, int, float]:
@@ -134,6 +137,7 @@ def kernel_summary(trace_dir: str, top: int) -> dict:
 def main(argv=None) -> int:
     p = cli.OneLineParser(prog="python -m experiments.profile_step", description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", default="suburban", choices=("suburban", "urban"), help="scene to profile")
+    p.add_argument("--camera", default="exact", choices=depth.METHODS, help="depth camera method (depth.CameraConfig.method)")
     p.add_argument("--envs", type=_ints, default=[256], help="comma-separated env counts (default 256)")
     p.add_argument("--scan", type=int, default=10, help="steps per jitted call")
     p.add_argument("--min-seconds", type=float, default=2.0, help="time each part at least this long")
@@ -145,13 +149,13 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     modes = [m for m in args.selection.split(",") if m]
     bad = [m for m in modes if m not in ("first", "nearest")]
-    if args.scan < 1 or args.min_seconds <= 0 or bad or not modes:
-        p.error("--scan must be >= 1, --min-seconds > 0, --selection a list of first/nearest")
+    if args.scan < 1 or not args.min_seconds >= 0 or bad or not modes:
+        p.error("--scan must be >= 1, --min-seconds >= 0 (0: one timed call), --selection a list of first/nearest")
     dev = jax.devices()[0]
     device = f"{dev.platform}: {dev.device_kind} ({platform.processor() or platform.machine()})"
-    env = make_env(args.scene)
+    env = make_env(tree.replace(EnvConfig(scene=args.scene), "camera.method", args.camera))
     cam = env.config.camera
-    envs = {m: env if m == cam.selection else make_env(args.scene, camera=dataclasses.replace(cam, selection=m))
+    envs = {m: env if m == cam.selection else make_env(tree.replace(env.config, "camera.selection", m))
             for m in modes}
     try:
         groups = [int(g) for g in args.col_groups.split(",") if g]
@@ -164,11 +168,11 @@ def main(argv=None) -> int:
         if g == cam.col_groups:
             continue
         for m in modes:
-            e = make_env(args.scene, camera=dataclasses.replace(cam, selection=m, col_groups=g))
+            e = make_env(tree.replace(env.config, "camera", dataclasses.replace(cam, selection=m, col_groups=g)))
             strip_envs[(g, m)] = e
             print(f"col_groups {g}, {m}: K per type {e.tables.k}", flush=True)
     result = {"command": "python -m experiments.profile_step " + " ".join(argv if argv is not None else sys.argv[1:]),
-              "device": device, "jax": jax.__version__, "scene": args.scene, "rays": cam.num_rays,
+              "device": device, "jax": jax.__version__, "scene": args.scene, "camera": cam.method, "rays": cam.num_rays,
               "k_per_type": dict(zip(depth.PRIMITIVE_TYPES, env.tables.k)),
               "candidates_per_type": dict(zip(depth.PRIMITIVE_TYPES, (int(env.tables.table(t).cells.shape[1])
                                                                      for t in depth.PRIMITIVE_TYPES))),
@@ -185,21 +189,25 @@ def main(argv=None) -> int:
         parts = {}
         for mode in modes:
             c = dataclasses.replace(cam, selection=mode)
-            parts[f"full[{mode}]"] = _step_scan(envs[mode], n, args.scan)
+            parts[f"full[{mode}]"] = (FULL_STEP, envs[mode])
             parts[f"depth[{mode}]"] = _pose_scan(
-                lambda xy, yaw, c=c: depth.depth_grid(depth.planar_depth(env.tables, depth.cast(env.tables, xy, yaw, c)[0], c), c),
+                lambda xy, yaw, c=c: depth.grid_features(env.tables, xy, yaw, c)[0],
                 n, args.scan)
             parts[f"cull[{mode}]"] = _pose_scan(lambda xy, yaw, c=c: depth.cull(env.tables, xy, yaw, c)[0], n, args.scan)
         for (g, m), e in strip_envs.items():
-            parts[f"full[{m}, {g} strips]"] = _step_scan(e, n, args.scan)
+            parts[f"full[{m}, {g} strips]"] = (FULL_STEP, e)
         parts["physics"] = _physics_scan(env, n, args.scan)
         parts["nearest_obstacle"] = _pose_scan(
             lambda xy, yaw: depth.nearest_obstacle(env.tables, jnp.concatenate([xy, jnp.full((1,), 20.0, jnp.float32)])),
             n, args.scan)
         row = {"num_envs": n}
         for name, item in parts.items():
-            sec, calls, first = _time(item[0], item[1], key, args.min_seconds)
-            rate = n * args.scan / sec
+            if item[0] is FULL_STEP:
+                r = time_step(item[1], n, args.scan, args.min_seconds)
+                rate, calls, first = r["env_steps_per_s"], r["timed_env_steps"] // (n * args.scan), r["first_call_s"]
+            else:
+                sec, calls, first = _time(item[0], item[1], key, args.min_seconds)
+                rate = n * args.scan / sec
             row[name] = {"env_steps_per_s": rate, "ns_per_env_step": 1e9 / rate, "calls": calls, "first_call_s": first}
             print(f"{n:6d} envs  {name:26s} {rate:14,.0f} env-steps/s  {1e9 / rate:8.1f} ns/env-step", flush=True)
         result["rows"].append(row)
