@@ -48,8 +48,8 @@ class Config:
 _RECIPE = Config(
     env=EnvConfig(layouts=9, starts=StartConfig(near_goal_start_prob=0.2)),
     train=TrainConfig(
-        total_env_steps=1_200_000,
-        time_budget_s=2700.0,
+        total_env_steps=720_000,
+        time_budget_s=1500.0,
         eval_every_steps=120_000,
         checkpoint_every_s=120.0,
         replay_capacity=1_000_000,
@@ -61,18 +61,34 @@ _RECIPE = Config(
 )
 """The training recipe: 16 envs, 2 SAC updates of batch 256 per iteration, critics without
 LayerNorm, nine suburban layouts, a fifth of the episodes started at rest near the goal,
-1.2M env steps; every 120k steps the deterministic policy flies 300 episodes spread over
+720k env steps (about 11 minutes on 2 CPU cores; the budget was 1.2M until 2026-12-18); every 120k steps the deterministic policy flies 300 episodes spread over
 suburban validation layouts 4-6 (tiled, each episode in a random one) and the best one ships (docs/results.md: how each choice was
 measured)."""
 
+_GPU = tree.replace_by_name(
+    _RECIPE,
+    num_envs=1024,
+    updates_per_iteration=8,
+    batch_size=4096,
+    replay_capacity=1024 * 1024,
+    learning_starts=100_000,
+    total_env_steps=6_000_000,
+    eval_every_steps=750_000,
+    iterations_per_call=100,
+    checkpoint_every_s=600.0,
+    time_budget_s=900.0,
+)
+"""The GPU recipe: the same env, reward, starts, networks and selection as the cpu recipe, with
+1,024 envs, 8 updates of batch 4,096 per iteration (the shape that reached 95% in 50 s on one
+H100 before, docs/results.md), a 1M-row replay and 6M env steps, evaluated every 750k."""
+
 PRESETS: dict[str, Config] = {
     # 2 CPU cores: the updates set the pace (about 1,000 env-steps/s); the step budget, not
-    # the wall clock (a safety cap), ends the run, so a seed gives the same policy on any
-    # machine of this kind.
+    # the wall clock (a safety cap), ends the run, so a seed gives the same policy on every
+    # run of one machine.
     "cpu": _RECIPE,
-    # One GPU: the same recipe, 500 iterations per jitted call (fewer host round trips; the
-    # evaluations fall on the same env steps).  Several seeds at once: python -m xuav_jax.release seeds.
-    "gpu": tree.replace_by_name(_RECIPE, iterations_per_call=500, time_budget_s=900.0),
+    # One GPU: thousands of envs, large batches.  Several seeds at once: python -m xuav_jax.release seeds.
+    "gpu": _GPU,
 }
 
 

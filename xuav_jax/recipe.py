@@ -99,8 +99,8 @@ def plot(result: dict, path: Path) -> None:
 
 
 def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episodes: int, run_dir: Path, out: Path,
-              command: str, resume: bool, log=print) -> dict:
-    """Train ``seeds`` of ``config`` in one program in ``run_dir``, score every Table I row, write ``out``.*."""
+              command: str, resume: bool, rows=TABLE_ROWS, log=print) -> dict:
+    """Train ``seeds`` of ``config`` in one program in ``run_dir``, score the Table I ``rows``, write ``out``.*."""
     import jax
 
     from xuav_jax.env import EnvConfig, make_env
@@ -134,7 +134,7 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
         and previous.get("config") == json.loads(json.dumps(trained["config"]))
     done = {(r["scene"], r["scene_seed"]): r for r in previous.get("row_results", []) if same}
     keys = jax.numpy.tile(jax.random.split(jax.random.PRNGKey(0), episodes), (len(seeds), 1))  # eval's episodes, every seed
-    for scene, scene_seed in TABLE_ROWS:
+    for scene, scene_seed in rows:
         if (scene, scene_seed) not in done:
             row_env = make_env(EnvConfig(scene=scene, scene_seed=scene_seed))
             rates = success_rates(row_env, params, episodes, keys)
@@ -150,6 +150,7 @@ def _write(out: Path, preset, overrides, seeds, episodes, command, config, train
            train_s: float, t0: float, final: bool, atomic) -> dict:
     from xuav_jax import tree
 
+    out.parent.mkdir(parents=True, exist_ok=True)
     rows_by_seed = []
     for i, (s, r) in enumerate(zip(seeds, per_seed)):
         rows = [{"scene": d["scene"], "scene_seed": d["scene_seed"], **d["per_seed"][i]} for d in done.values()]

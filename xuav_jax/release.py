@@ -2,6 +2,7 @@
 
     python -m xuav_jax.release ship --run runs/<name>     # the run's policy becomes the shipped one
     python -m xuav_jax.release table                      # Table I of the shipped policy, every row
+    python -m xuav_jax.release seeds --preset cpu --seeds 0-7   # the recipe over seeds (xuav_jax.recipe)
 
 ``ship`` copies the run's exported policy to ``xuav_jax/assets/policies/suburban_sac.*`` and
 writes its card: the config tree, the preset and command that trained it, the env steps, the
@@ -160,10 +161,83 @@ def build_parser() -> cli.OneLineParser:
     t.add_argument("--out", default="experiments/results", help="folder for table.json, table.md and the top views")
     t.add_argument("--tag", default="", help="file names table_<tag>.*; another policy's table")
     t.add_argument("--no-straight", action="store_true", help="skip the fly-straight baseline rows")
+    r = sub.add_parser("seeds", help="a recipe as a distribution: train seeds in one program, every Table I row for each")
+    r.add_argument("--preset", default="cpu", help="the recipe: a preset of xuav_jax.config (cpu, gpu; default cpu)")
+    r.add_argument("--seeds", type=_seeds_arg, default=list(range(8)), help="training seeds, e.g. 0-7 (default) or 0,3,5")
+    r.add_argument("--episodes", type=cli.episodes, default=100, help="episodes per Table I row (default 100)")
+    r.add_argument("--rows", choices=("all", "committed"), default="all",
+                   help="Table I rows to score: all eight (default) or the two committed scenes (a quick look)")
+    r.add_argument("--name", default=None, help="run folder name under --runs-dir (default seeds-<preset>); a folder "
+                                                "holding a checkpoint of the same recipe and seeds is resumed")
+    r.add_argument("--runs-dir", default="runs", help="folder holding the run folders (default: runs)")
+    r.add_argument("--out", default=None, help="output stem (default experiments/results/seeds_<preset>_recipe)")
+    cli.add_set_argument(r, scope="train")
     return p
 
 
+def _seeds_arg(text: str) -> list[int]:
+    import argparse
+
+    from xuav_jax.recipe import parse_seeds
+
+    try:
+        return parse_seeds(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def run_seeds(args) -> int:
+    """``release seeds``: every value checked, then :func:`xuav_jax.recipe.run_seeds`."""
+    from xuav_jax import config as cfg
+    from xuav_jax import tree
+    from xuav_jax.recipe import markdown, run_seeds as train_and_score
+    from xuav_jax.sac.replay import check_replay_fits
+
+    config = tree.apply(cfg.preset(args.preset), args.overrides)
+    if not any(o.split("=")[0].strip() == "train.time_budget_s" for o in args.overrides):
+        # the preset's wall-clock cap is sized for one seed; the seeds run the step budget
+        config = tree.replace(config, "train.time_budget_s", 0.0)
+    config = cfg.validate(config)
+    name = args.name or f"seeds-{args.preset}"
+    if not name or name in (".", "..") or "/" in name or name.startswith("."):
+        raise cli.UsageError(f"--name {name!r} must be a plain folder name inside --runs-dir (no '/', not starting with '.')")
+    run_dir = Path(args.runs_dir) / name
+    out = Path(args.out or Path("experiments/results") / f"seeds_{args.preset}_recipe")
+    from xuav_jax.features import NUM_ACTIONS, NUM_FEATURES
+
+    check_replay_fits(config.train.replay_capacity, len(args.seeds), NUM_FEATURES, NUM_ACTIONS)
+    cli.writable_folder(run_dir)
+    cli.writable_folder(out.parent)
+    resume = (run_dir / "checkpoint.msgpack").is_file()
+    if resume:
+        from xuav_jax.sac.checkpoint import read_checkpoint_meta
+
+        meta = read_checkpoint_meta(run_dir / "checkpoint.msgpack")
+        if meta.get("seeds") != args.seeds or _program(meta.get("config", {})) != _program(tree.to_dict(config)):
+            raise cli.UsageError(f"{run_dir} holds another run (seeds {meta.get('seeds')}, or another recipe); "
+                                 "choose another --name or delete it")
+        print(f"resuming {run_dir} at env step {meta['env_steps']:,}", flush=True)
+    command = "python -m xuav_jax.release " + " ".join(sys.argv[1:])
+    from xuav_jax.evaluation import TABLE_ROWS
+
+    rows = TABLE_ROWS if args.rows == "all" else tuple(r for r in TABLE_ROWS if r[1] is None)
+    result = train_and_score(config, args.preset, args.overrides, args.seeds, args.episodes, run_dir, out, command, resume,
+                             rows=rows, log=lambda line: print(line, flush=True))
+    print(markdown(result))
+    return 0
+
+
+def _program(config: dict) -> dict:
+    """A run's config without its wall-clock cap, which may change between a run and its resume."""
+    import json as _json
+
+    config = _json.loads(_json.dumps(config))
+    return {**config, "train": {k: v for k, v in config.get("train", {}).items() if k != "time_budget_s"}}
+
+
 def run(args) -> int:
+    if args.command == "seeds":
+        return run_seeds(args)
     if args.command == "ship":
         card = ship(Path(args.run), args.trained_by, args.commit, preset=args.preset)
         print(f"shipped {args.run} -> {default_policy()} (final success {card['success_rates']})")
@@ -208,6 +282,9 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from xuav_jax.machine import pin_cpu_numerics
+
+    pin_cpu_numerics()  # before the first jax computation, as make train (xuav_jax.machine)
     return cli.main(run, build_parser(), argv)
 
 
