@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import jax
 import numpy as np
 from flax import serialization
 
+from xuav_jax.files import atomic_write_bytes  # noqa: F401  (re-exported: callers import it from here)
 from xuav_jax.sac.networks import actor_from_params, policy_apply
 from xuav_jax.tree import to_dict
 
@@ -33,22 +33,6 @@ POLICY_FORMAT = "xuav_jax.sac.policy/1"
 
 class CheckpointError(Exception):
     """A missing, corrupt or mismatching checkpoint or policy file (one-line message)."""
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a fsynced temp file and ``os.replace``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _read_msgpack(path: Path, what: str) -> dict:
