@@ -218,6 +218,7 @@ def test_bad_run_folders_and_checkpoints(tmp_path, capsys):
         (["--runs-dir", runs, "--name", "corrupt", "--resume"], "corrupt"),
         (["--runs-dir", runs, "--name", "taken"], "already holds a run"),
         (["--runs-dir", runs, "--name", "mismatch", "--resume"], "obs size 4 but the environment has 2"),
+        (["--runs-dir", runs, "--name", "mismatch", "--resume", "--num-envs", "4"], "train.num_envs would change it"),
     ]
     for argv, message in cases:
         assert train.main(["--env", "toy", *argv]) == 2, argv

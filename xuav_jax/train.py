@@ -34,6 +34,8 @@ ENVS = (*SCENE_KINDS, "toy")
 RATE = {"cpu": 1000.0}
 """env-steps/s of a preset's training on its machine, evaluations included, for the estimate
 printed up front (2-core CPU: 1.2M env steps in 1,521 s, experiments/results/train_cpu.json)"""
+RESUMABLE_CHANGES = ("train.time_budget_s", "train.checkpoint_every_s")
+"""what a resume may change: neither changes the policy the run ends with"""
 REPLACED = {
     "--random-start-near": "--start-clearance-max M --start-facing-obstacle",
     "--eval-every-s": "--eval-every-steps N (evaluations follow env steps, so runs reproduce)",
@@ -127,6 +129,12 @@ def resolve(args, lead: bool = True) -> tuple[cfg.Config, str, Path]:
     if env_name in SCENE_KINDS:
         config = tree.replace(config, "env.scene", env_name)
     cfg.validate(config)
+    if args.resume:
+        changed = [leaf.path for leaf in tree.leaves(config)
+                   if leaf.path not in RESUMABLE_CHANGES and leaf.value != tree.get(base, leaf.path)]
+        if changed:
+            raise cli.UsageError(f"--resume continues the run's recipe; {', '.join(changed)} would change it "
+                                 f"(only {', '.join(RESUMABLE_CHANGES)} may): start a new run instead")
     if env_name == "toy" and config.train.select_scene_seeds and "train.select_scene_seeds" in leaves:
         raise cli.UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
     return config, env_name, run_dir
@@ -210,8 +218,8 @@ def run(args, argv) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     except Interrupted as e:
-        print(f"\n{e} (the replay buffer is not saved: after a resume, updates wait for learning_starts new "
-              f"transitions, and recompiling counts toward --time-budget-s); continue with: python -m xuav_jax.train --name {run_dir.name} --runs-dir {args.runs_dir} --resume",
+        print(f"\n{e}; continue with: python -m xuav_jax.train --name {run_dir.name} --runs-dir {args.runs_dir} --resume "
+              "(it ends with the policy the run would have given uninterrupted; recompiling counts toward --time-budget-s)",
               file=sys.stderr)
         return 130
     finally:
