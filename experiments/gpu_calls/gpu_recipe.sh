@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# One GPU call (issue 23 items 5 and 6; about 9 minutes): the env step with both cameras alone on
-# the card; the gpu recipe, 8 seeds in one program (its wall clock is the figure: compilation,
-# training, selection; the Table I rows after it); one seed of it capped at 45 s of training.
+# One GPU call (issue 23 items 4, 5 and 6; about 9 minutes): the env step with both cameras alone
+# on the card; the cpu recipe and the gpu recipe, 8 seeds each in one program, side by side; one
+# seed of the gpu recipe capped at 45 s of training, alone.
 # The CPU reproducibility check runs on two host cores meanwhile.  Files go to /tmp/r and are
 # tarred into $OUT/r.tgz every 20 s and at the end, with every exported policy, so a cut call
 # still brings back what was written.
@@ -24,6 +24,11 @@ run() {  # name, seconds, then release seeds arguments
   /usr/bin/time -f "process wall %e s, max RSS %M kB" timeout $limit python3 -m xuav_jax.release seeds --name $name --out $R/$name "$@" > $R/$name.log 2>&1
   echo "exit $?" >> $R/$name.log
 }
-run seeds_gpu_recipe ${GPU8_S:-270} --preset gpu --seeds 0-7
-run gpu_one_seed_45s ${GPU1_S:-110} --preset gpu --seeds 0 --set train.time_budget_s=45
+# the cpu recipe's 8 seeds (its distribution; 30% of the card's memory) beside the gpu recipe's:
+# the gpu recipe's wall clock shared the card, so it is an upper bound of its time alone
+XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 run seeds_cpu_recipe_gpu ${CPU8_S:-330} --preset cpu --seeds 0-7 \
+  --set train.iterations_per_call=250 train.checkpoint_every_s=3600 & P1=$!
+sleep 2; XLA_PYTHON_CLIENT_MEM_FRACTION=0.6 run seeds_gpu_recipe ${GPU8_S:-330} --preset gpu --seeds 0-7 & P2=$!
+wait $P1 $P2
+run gpu_one_seed_45s ${GPU1_S:-100} --preset gpu --seeds 0 --set train.time_budget_s=45
 kill $PACKER; pack; tail -2 $R/*.log
