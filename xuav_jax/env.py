@@ -17,7 +17,10 @@ Episodes end on goal reached (within ``goal_radius``), crash (closer than ``d_cr
 obstacle surface), leaving the workspace (``|x|`` or ``|y|`` > 150 m from its centre) or the
 time limit; ``info['outcome']`` records which (see :data:`OUTCOMES`).  ``step`` does not
 reset: training wraps the env in :class:`xuav_jax.wrappers.AutoReset`, and other trainers
-(Brax's) in their own wrappers.  ``make_env(layouts=N)`` tiles N layouts in one world (see
+(Brax's) in their own wrappers.  Brax's ``AutoResetWrapper`` starts the next episode by
+putting back only the first state's physics and observation; ``step`` then puts back the
+episode's own info from ``info['episode_start']`` (see :meth:`NavEnv.replayed_start`).
+``make_env(layouts=N)`` tiles N layouts in one world (see
 :func:`xuav_jax.scenes.layout.tiled`); each episode starts at a random one's centre.
 """
 
@@ -42,6 +45,11 @@ RUNNING, SUCCESS, CRASH, OUT_OF_BOUNDS, TIME_LIMIT = range(5)
 EXTRA_LAYOUT_SEED = 1000
 """generated layouts for training on several (``layouts > 1``) use seeds 1000, 1001, ...,
 clear of the low seeds the evaluation reports as unseen and the validation layouts"""
+EPISODE_START = "episode_start"
+"""info entry :meth:`NavEnv.reset` adds: the per-episode info (goal, origin, d_prev, wind) it
+drew, which a state replayed by Brax's ``AutoResetWrapper`` starts from again"""
+BRAX_FIRST_STATE = "first_pipeline_state"
+"""info entry of Brax's ``AutoResetWrapper``: the physics state it restores when an episode ends"""
 METRICS = ("success", "crash", "out_of_bounds", "time_limit", "episode_return", "episode_length", "overflow", "d_obs")
 
 
@@ -239,6 +247,7 @@ class NavEnv(Env):
             "outcome": jnp.zeros((), jnp.int32),
             **extra,
         }
+        info[EPISODE_START] = {k: info[k] for k in ("goal", "origin", "d_prev", *extra)}
         return State(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics={k: zero for k in METRICS}, info=info)
 
     def _random_start(self, k_use, k_idx, tile, centre_pose):
@@ -256,8 +265,28 @@ class NavEnv(Env):
                   dist[jnp.argmax(ok)].astype(jnp.float32))
         return tuple(jnp.where(use, a, b) for a, b in zip(chosen, centre_pose))
 
+    def replayed_start(self, state: State) -> State:
+        """``state`` with its episode's info put back to the start's when its physics is at an
+        episode's start (MJX time 0, which every later step leaves).
+
+        Brax's ``AutoResetWrapper`` ends an episode by restoring only ``pipeline_state`` and
+        ``obs`` from ``info['first_pipeline_state']``/``info['first_obs']``; the step count,
+        return, previous goal distance (and wind) in ``info`` would run on, so that every
+        step after the first episode timed out.  On a replayed start they become those of
+        ``info['episode_start']`` (what :meth:`reset` drew for the state Brax replays), the
+        step count and return 0: each Brax episode replays its env's first one, as Brax intends.
+        """
+        fresh = state.pipeline_state.time == 0
+        start = {**state.info[EPISODE_START], "step_count": jnp.zeros((), jnp.int32),
+                 "episode_return": jnp.zeros((), jnp.float32)}
+        now = {k: state.info[k] for k in start}
+        put_back = jax.tree_util.tree_map(lambda a, b: jnp.where(fresh, a, b), start, now)
+        return state.replace(info={**state.info, **put_back})
+
     def step(self, state: State, action: jax.Array) -> State:
         """One 10 Hz control step: physics, depth grid, reward eqs. (1)-(5), termination."""
+        if BRAX_FIRST_STATE in state.info and EPISODE_START in state.info:  # static: under Brax's AutoResetWrapper
+            state = self.replayed_start(state)
         cfg, rcfg = self.config, self.config.reward
         a = jnp.clip(action, -1.0, 1.0)
         k_wind = k_noise = None

@@ -18,16 +18,25 @@ TRANSITION_KEYS = ("truncation", "outcome")
 """info entries that describe the step that ended an episode, kept over the reset"""
 
 
+REPLAY_KEYS = ("episode_start",)
+"""info entries only a wrapper that replays the first state needs (:meth:`xuav_jax.env.NavEnv.replayed_start`):
+:class:`AutoReset` drops them, so its states are as they were before those entries existed"""
+
+
+def _fresh(state: State) -> State:
+    return state.replace(info={k: v for k, v in state.info.items() if k not in REPLAY_KEYS})
+
+
 class AutoReset(Wrapper):
     """``step`` resets an ended episode with ``env.reset(info['rng'])``; adds ``info['terminal_obs']``."""
 
     def reset(self, rng: jax.Array) -> State:
-        state = self.env.reset(rng)
+        state = _fresh(self.env.reset(rng))
         return state.replace(info={**state.info, "terminal_obs": state.obs})
 
     def step(self, state: State, action: jax.Array) -> State:
         stepped = self.env.step(state, action)
-        fresh = self.env.reset(state.info["rng"])
+        fresh = _fresh(self.env.reset(state.info["rng"]))
         kept = {k: stepped.info[k] for k in TRANSITION_KEYS if k in stepped.info}
         new_info = {**fresh.info, **kept, "terminal_obs": stepped.obs}
         old_info = {**stepped.info, "rng": jax.random.split(state.info["rng"])[0], "terminal_obs": stepped.obs}
