@@ -17,10 +17,11 @@ pack() {  # the results so far and every exported policy
   for v in default:14,15: pinned:14,15:$PIN pinned1:15:$PIN; do IFS=: read name cores flags <<< "$v"
     XLA_FLAGS="$flags" JAX_PLATFORMS=cpu taskset -c $cores timeout 200 python3 -m experiments.repro_check --steps 8000 --out $R/repro_$name.json > $R/repro_$name.log 2>&1
   done ) &
-timeout ${BENCH_S:-100} python3 -m experiments.bench_env --envs 16384,65536 --cameras exact,rays --rounds 2 --min-seconds 2 --no-bruteforce \
+[ ${BENCH_S:-100} -gt 0 ] && timeout ${BENCH_S:-100} python3 -m experiments.bench_env --envs 16384,65536 --cameras exact,rays --rounds 2 --min-seconds 2 --no-bruteforce \
   --out $R/bench_env_gpu.json > $R/bench.log 2>&1; echo "exit $?" >> $R/bench.log
 run() {  # name, seconds, then release seeds arguments
   local name=$1 limit=$2; shift 2
+  [ "$limit" -gt 0 ] || return 0  # a limit of 0 skips the run
   /usr/bin/time -f "process wall %e s, max RSS %M kB" timeout $limit python3 -m xuav_jax.release seeds --name $name --out $R/$name "$@" > $R/$name.log 2>&1
   echo "exit $?" >> $R/$name.log
 }
