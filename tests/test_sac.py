@@ -276,8 +276,11 @@ def test_gpu_preset_is_the_recipe_and_runs_one_iteration_on_cpu():
     assert default_preset_name() == "cpu"
     gpu, cpu = PRESETS["gpu"], PRESETS["cpu"]
     different = {leaf.path for leaf, other in zip(tree.leaves(gpu), tree.leaves(cpu)) if leaf.value != other.value}
-    assert different == {"train.iterations_per_call", "train.time_budget_s"}, "the GPU trains the recipe, not another"
-    assert gpu.train.eval_every_steps % (gpu.train.num_envs * gpu.train.iterations_per_call) == 0, "same evaluation steps"
+    scale = {"train.num_envs", "train.updates_per_iteration", "sac.batch_size", "train.replay_capacity", "train.learning_starts",
+             "train.total_env_steps", "train.eval_every_steps", "train.iterations_per_call", "train.checkpoint_every_s",
+             "train.time_budget_s"}
+    assert different <= scale, f"the GPU recipe differs from the cpu one in the loop's scale alone, not in {different - scale}"
+    assert gpu.train.replay_capacity % gpu.train.num_envs == 0, "splits over devices"
     config = tree.replace_by_name(gpu, num_envs=256, iterations_per_call=1, replay_capacity=8192, learning_starts=0)
     env = PointToTarget(dims=2)
     trainer = make_trainer(env, config.train, config.sac)

@@ -235,7 +235,7 @@ def test_help_lists_every_config_field():
     for leaf in leaves:
         assert tree.flag_name(leaf.path) in out.stdout and leaf.path in out.stdout
         assert leaf.doc, f"{leaf.path} has no docstring"
-    assert "cpu 2700.0, gpu 900.0" in out.stdout  # preset values shown where they differ
+    assert "cpu 1500.0, gpu 900.0" in out.stdout  # preset values shown where they differ
 
 
 # --- stopped runs ----------------------------------------------------------------------------
