@@ -221,8 +221,17 @@ def run_seeds(args) -> int:
     from xuav_jax.evaluation import TABLE_ROWS
 
     rows = TABLE_ROWS if args.rows == "all" else tuple(r for r in TABLE_ROWS if r[1] is None)
-    result = train_and_score(config, args.preset, args.overrides, args.seeds, args.episodes, run_dir, out, command, resume,
-                             rows=rows, log=lambda line: print(line, flush=True))
+    from xuav_jax.sac.loop import Interrupted, NonFiniteError
+
+    try:
+        result = train_and_score(config, args.preset, args.overrides, args.seeds, args.episodes, run_dir, out, command, resume,
+                                 rows=rows, log=lambda line: print(line, flush=True))
+    except NonFiniteError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except Interrupted as e:
+        print(f"\n{e}; the same command resumes it (it ends with the policies of the uninterrupted run)", file=sys.stderr)
+        return 130
     print(markdown(result))
     return 0
 
