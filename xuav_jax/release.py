@@ -291,11 +291,11 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from xuav_jax.machine import pin_cpu_numerics
-
-    pin_cpu_numerics()  # before the first jax computation, as make train (xuav_jax.machine)
     return cli.main(run, build_parser(), argv)
 
 
 if __name__ == "__main__":
+    from xuav_jax.machine import pin_cpu_numerics
+
+    pin_cpu_numerics()  # before the first jax computation, as make train (xuav_jax.machine)
     sys.exit(main())

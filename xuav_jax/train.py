@@ -244,9 +244,6 @@ def run(args, argv) -> int:
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    from xuav_jax.machine import pin_cpu_numerics
-
-    pin_cpu_numerics()  # before the first jax computation: XLA:CPU capped at AVX2, dots through Eigen (xuav_jax.machine)
     for old, new in REPLACED.items():
         if any(a == old or a.startswith(old + "=") for a in argv):
             print(f"error: {old} is replaced by {new} (see --help)", file=sys.stderr)
@@ -255,4 +252,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from xuav_jax.machine import pin_cpu_numerics
+
+    pin_cpu_numerics()  # before the first jax computation: XLA:CPU capped at AVX2, dots through Eigen (xuav_jax.machine)
     sys.exit(main())
