@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# One GPU call (issue 23 items 4, 5 and 6; about 9 minutes): the env step with both cameras alone
-# on the card; the cpu recipe and the gpu recipe, 8 seeds each in one program, side by side; one
-# seed of the gpu recipe capped at 45 s of training, alone.
+# One GPU call (issue 23 items 5 and 6; about 8 minutes): the env step with both cameras; the gpu
+# recipe's 8 seeds in one program; one seed of it capped at 45 s of training; each alone on the
+# card (CPU8_S > 0 adds the cpu recipe's 8 seeds after them).
 # The CPU reproducibility check runs on two host cores meanwhile.  Files go to /tmp/r and are
 # tarred into $OUT/r.tgz every 20 s and at the end, with every exported policy, so a cut call
 # still brings back what was written.
@@ -19,17 +19,16 @@ pack() {  # the results so far and every exported policy
   done ) &
 [ ${BENCH_S:-100} -gt 0 ] && timeout ${BENCH_S:-100} python3 -m experiments.bench_env --envs 16384,65536 --cameras exact,rays --rounds 2 --min-seconds 2 --no-bruteforce \
   --out $R/bench_env_gpu.json > $R/bench.log 2>&1; echo "exit $?" >> $R/bench.log
-run() {  # name, seconds, then release seeds arguments
+run() {  # name, seconds, then release seeds arguments; the wall clock includes start-up
   local name=$1 limit=$2; shift 2
   [ "$limit" -gt 0 ] || return 0  # a limit of 0 skips the run
-  /usr/bin/time -f "process wall %e s, max RSS %M kB" timeout $limit python3 -m xuav_jax.release seeds --name $name --out $R/$name "$@" > $R/$name.log 2>&1
-  echo "exit $?" >> $R/$name.log
+  local t0=$(date +%s.%N)
+  timeout $limit python3 -m xuav_jax.release seeds --name $name --out $R/$name "$@" > $R/$name.log 2>&1
+  echo "exit $? process wall $(python3 -c "print(round($(date +%s.%N)-$t0,1))") s" >> $R/$name.log
 }
-# the cpu recipe's 8 seeds (its distribution; 30% of the card's memory) beside the gpu recipe's:
-# the gpu recipe's wall clock shared the card, so it is an upper bound of its time alone
-XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 run seeds_cpu_recipe_gpu ${CPU8_S:-330} --preset cpu --seeds 0-7 \
-  --set train.iterations_per_call=250 train.checkpoint_every_s=3600 & P1=$!
-sleep 2; XLA_PYTHON_CLIENT_MEM_FRACTION=0.6 run seeds_gpu_recipe ${GPU8_S:-330} --preset gpu --seeds 0-7 & P2=$!
-wait $P1 $P2
+# each recipe alone on the card, so each wall clock is its own
+run seeds_gpu_recipe ${GPU8_S:-270} --preset gpu --seeds 0-7
 run gpu_one_seed_45s ${GPU1_S:-100} --preset gpu --seeds 0 --set train.time_budget_s=45
+# the cpu recipe's 8 seeds on the card with whatever time is left (its distribution, not its CPU bits)
+run seeds_cpu_recipe_gpu ${CPU8_S:-0} --preset cpu --seeds 0-7 --set train.iterations_per_call=250 train.checkpoint_every_s=3600
 kill $PACKER; pack; tail -2 $R/*.log
