@@ -74,8 +74,8 @@ def _scene_spec(text: str) -> tuple[str, int | None]:
 
 def _generalisation(run_dir: Path, scenes) -> dict[str, float]:
     """Success of the run's shipped policy on each layout (100 deterministic episodes, seed 0)."""
-    from xuav_jax.env import EnvConfig
-    from xuav_jax.evaluation import evaluate
+    from xuav_jax.flight.table import evaluate
+    from xuav_jax.sim.env import EnvConfig
 
     cache = run_dir / "generalisation.json"
     done = json.loads(cache.read_text()) if cache.exists() else {}

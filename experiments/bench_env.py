@@ -26,15 +26,14 @@ import sys
 import time
 from pathlib import Path
 
-from xuav_jax import cli
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xuav_jax import depth, tree
-from xuav_jax.env import EnvConfig, make_env
+from xuav_jax import cli, tree
 from xuav_jax.parallel import REPLICATED, SPLIT, DataParallel, DeviceError, device_mesh
+from xuav_jax.sim import depth
+from xuav_jax.sim.env import EnvConfig, make_env
 
 RESULTS = Path(__file__).resolve().parent / "results"
 DEFAULT_ENVS = (1, 64, 256, 1024)
@@ -64,7 +63,7 @@ def time_step(env, num_envs: int, scan: int, min_seconds: float, seed: int = 0, 
     if cache is not None and key in cache:
         run, state, key_a, compile_s, dp, local = cache[key]
         return _timed(run, state, key_a, compile_s, dp, local, num_envs, scan, min_seconds, chunk, cache, key)
-    from xuav_jax.wrappers import auto_reset
+    from xuav_jax.sim.wrappers import auto_reset
 
     env = auto_reset(env)  # the step training takes, episode resets included
     dp = DataParallel(device_mesh(devices, local=True))

@@ -15,9 +15,9 @@ import sys
 import time
 from pathlib import Path
 
-from xuav_jax import cli
-
 import numpy as np
+
+from xuav_jax import cli
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -32,12 +32,12 @@ def main(argv=None) -> int:
         p.error("--repeats must be >= 1")
     import jax
 
-    from xuav_jax.env import make_env
-    from xuav_jax.policy import load as load_policy_fn
     from xuav_jax.explain import explain_window
     from xuav_jax.explain.attribution import make_window_gradients
     from xuav_jax.explain.visual import Renderer, VisualConfig, plot_visual, save_png, segments, visual_rgb
-    from xuav_jax.rollout import run_episodes
+    from xuav_jax.flight.policy import load as load_policy_fn
+    from xuav_jax.sim.env import make_env
+    from xuav_jax.sim.rollout import run_episodes
 
     policy_fn, desc = load_policy_fn("sac", args.checkpoint)
     env = make_env("suburban")

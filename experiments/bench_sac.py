@@ -35,10 +35,10 @@ def main(argv=None) -> int:
         p.error("--batch-sizes, --num-envs, --updates and --calls must be positive")
     import jax
 
-    from xuav_jax.env import make_env
     from xuav_jax import tree
     from xuav_jax.config import PRESETS
     from xuav_jax.sac.training import make_trainer
+    from xuav_jax.sim.env import make_env
 
     env = make_env("suburban")
     dev = jax.devices()[0]

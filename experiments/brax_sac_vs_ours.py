@@ -33,7 +33,7 @@ BRAX_TUNED = dict(  # mujoco_playground/config/dm_control_suite_params.py: brax_
 
 
 def run_brax(env, num_timesteps: int, num_evals: int, seed: int = 0):
-    from xuav_jax.wrappers import brax_compat
+    from xuav_jax.sim.wrappers import brax_compat
 
     brax_compat()
     from brax.training.agents.sac import networks as sac_networks
@@ -64,8 +64,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     import jax
 
-    from xuav_jax.env import make_env
-    from xuav_jax.rollout import success_rate
+    from xuav_jax.sim.env import make_env
+    from xuav_jax.sim.rollout import success_rate
 
     ours = json.loads(Path(args.ours).read_text())
     budget = args.budget_s or float(ours["wall_clock_s"])

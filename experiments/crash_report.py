@@ -16,9 +16,9 @@ import math
 import sys
 from pathlib import Path
 
-from xuav_jax import cli
-
 import numpy as np
+
+from xuav_jax import cli
 
 
 def crashes(recording: Path, env=None) -> list[dict]:
@@ -26,8 +26,9 @@ def crashes(recording: Path, env=None) -> list[dict]:
     import jax
     import jax.numpy as jnp
 
-    from xuav_jax import depth, features, recording as recordings
-    from xuav_jax.env import CRASH, make_env
+    from xuav_jax.flight import recording as recordings
+    from xuav_jax.sim import depth, features
+    from xuav_jax.sim.env import CRASH, make_env
 
     d = recordings.read(recording)
     seed = int(d.get("scene_seed", -1))
@@ -58,7 +59,7 @@ def main(argv=None) -> int:
     p.add_argument("recording", help="episodes.npz written by python -m xuav_jax.eval")
     p.add_argument("--json", default=None, help="also write the lines as JSON here")
     args = p.parse_args(argv)
-    from xuav_jax.recording import RecordingError
+    from xuav_jax.flight.recording import RecordingError
 
     path = Path(args.recording)
     try:

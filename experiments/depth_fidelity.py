@@ -59,8 +59,8 @@ class DenseReference:
     """Closest planar depth per grid cell from ``mj_multiRay`` over a dense ray image (float64)."""
 
     def __init__(self, model, cfg, rows: int = 180, cols: int = 720):
-        from xuav_jax import depth, features
         from xuav_jax._quiet import mujoco
+        from xuav_jax.sim import depth, features
 
         if rows % features.GRID_ROWS or cols % features.GRID_COLS:
             raise ValueError(f"the reference image {cols} x {rows} must split into the 5 x 5 grid")
@@ -157,8 +157,8 @@ def compare(cam: np.ndarray, ref: np.ndarray, tol: float = 0.1, depth_range: flo
 
 def flight_poses(env, episodes: int, poses: int, seed: int):
     """``poses`` (xy (P, 2), yaw (P,)) drawn from ``episodes`` flights of the shipped policy."""
-    from xuav_jax.policy import load as load_policy_fn
-    from xuav_jax.rollout import outcome_counts, run_episodes
+    from xuav_jax.flight.policy import load as load_policy_fn
+    from xuav_jax.sim.rollout import outcome_counts, run_episodes
 
     policy, _ = load_policy_fn("sac", None)
     rec = run_episodes(env, policy, episodes, seed=seed, record=True)
@@ -179,7 +179,7 @@ def witness(ref: DenseReference, window, cfg, xy, yaw, cell: int, levels: int = 
     minimum of the last sub-cell, closest reference planar depth over those rays)."""
     import jax.numpy as jnp
 
-    from xuav_jax import depth
+    from xuav_jax.sim import depth
 
     u_all, w_all = depth.image_edges(cfg, 5, 5)
     i, j = divmod(cell, 5)
@@ -207,8 +207,8 @@ def run_scene(scene: str, args) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from xuav_jax import depth
-    from xuav_jax.env import make_env
+    from xuav_jax.sim import depth
+    from xuav_jax.sim.env import make_env
 
     t0 = time.perf_counter()
     env = make_env(scene)  # the exact camera (the default)

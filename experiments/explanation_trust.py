@@ -82,7 +82,6 @@ BARS = {
 
 from xuav_jax.cli import UsageError  # noqa: E402  (a bad argument: one line, exit status 2)
 
-
 # ------------------------------------------------------------------ data
 
 @dataclasses.dataclass
@@ -118,10 +117,10 @@ def scene_windows(rec: dict, rng: np.random.Generator, per_scene: int) -> list[t
 
 def build_windows(recordings: dict, per_scene: int, seed: int) -> Windows:
     """Windows of every scene's recording, their references and explained actions."""
-    from xuav_jax import features
     from xuav_jax.explain import action_classes
     from xuav_jax.explain.attribution import REFERENCES, recording_mean, reference_vector
     from xuav_jax.explain.classes import NONE, sign_of
+    from xuav_jax.sim import features
 
     rng = np.random.default_rng(seed)
     obs, acts, scene, episode, start, std = [], [], [], [], [], []
@@ -246,7 +245,7 @@ def single_deletion_effects(occlusion_fn, params, w: Windows) -> dict:
 
 def direction_metrics(chosen: list[list[int]], effects: dict) -> dict:
     """Share of chosen features whose own deletion removes some of the explained direction."""
-    from xuav_jax import features
+    from xuav_jax.sim import features
 
     m_idx = np.array([m for m, c in enumerate(chosen) for _ in c], int)
     f_idx = np.array([i for c in chosen for i in c], int)
@@ -270,8 +269,8 @@ def chosen_features(attr_rows: np.ndarray, sign: np.ndarray) -> list[list[int]]:
 
 def text_lines(w: Windows, attr_rows: np.ndarray, values: np.ndarray) -> list[str]:
     """The text line of each explained action; ``values`` (B, 29) the windows' first steps."""
-    from xuav_jax import features
     from xuav_jax.explain.text import explanation_line
+    from xuav_jax.sim import features
 
     return [explanation_line(features.ACTION_NAMES[a], c, row, values[b])[0]
             for b, a, c, row in zip(w.win, w.act, w.cls, attr_rows)]
@@ -279,8 +278,8 @@ def text_lines(w: Windows, attr_rows: np.ndarray, values: np.ndarray) -> list[st
 
 def vacant_share(chosen: list[list[int]], values: np.ndarray, win: np.ndarray) -> float:
     """Share of chosen features that are depth cells read as vacant."""
-    from xuav_jax import features
     from xuav_jax.explain.text import is_obstacle
+    from xuav_jax.sim import features
 
     picks = [(b, i) for b, c in zip(win, chosen) for i in c]
     if not picks:
@@ -290,7 +289,7 @@ def vacant_share(chosen: list[list[int]], values: np.ndarray, win: np.ndarray) -
 
 def noisy(obs: np.ndarray, scale: np.ndarray, rng: np.random.Generator, clip_depth: bool) -> np.ndarray:
     """``obs`` (B, W, 29) plus N(0, scale^2) (scale (29,) or (B, 29)); depth kept in [0, 1] if asked."""
-    from xuav_jax import features
+    from xuav_jax.sim import features
 
     scale = np.asarray(scale, np.float32)
     scale = scale[:, None, :] if scale.ndim == 2 else scale
@@ -309,7 +308,7 @@ def jaccard(a: list[int], b: list[int]) -> float:
 def class_kept(actions_fn, params, w: Windows, mask: np.ndarray, fill: float | np.ndarray) -> np.ndarray:
     """Whether each explained action's class survives setting ``mask`` (M, 29) to ``fill``."""
     from xuav_jax.explain import action_classes
-    from xuav_jax import features
+    from xuav_jax.sim import features
 
     obs = w.obs[w.win]
     x = np.where(mask[:, None, :], fill, obs).astype(np.float32)
@@ -480,9 +479,9 @@ def time_per_window(policy_fn, method: str, reference: np.ndarray, w: Windows, r
 
 def time_visual(w: Windows, rec_xy: dict, repeats: int) -> dict:
     """ms of the visual explanation (re-render, seeds, flood fill, colour, PNG) of a window."""
-    from xuav_jax.env import make_env
     from xuav_jax.explain.visual import Renderer, VisualConfig, save_png, segments, visual_rgb
-    from xuav_jax import features
+    from xuav_jax.sim import features
+    from xuav_jax.sim.env import make_env
 
     scene = "suburban" if "suburban" in rec_xy else next(iter(rec_xy))
     env = make_env(scene, rec_xy[scene]["scene_seed"])
@@ -779,11 +778,11 @@ def _run(args, argv) -> int:
     if len(w.obs) < args.min_windows:
         raise UsageError(f"only {len(w.obs)} windows with a distinguishable action in the recordings, fewer than "
                          f"--min-windows {args.min_windows}: record more episodes (python -m xuav_jax.eval --episodes N)")
-    from xuav_jax.policy import load as load_policy_fn
-    from xuav_jax.sac import load_policy_params, policy_apply
-
     import jax
-    from xuav_jax import features
+
+    from xuav_jax.flight.policy import load as load_policy_fn
+    from xuav_jax.sac import load_policy_params, policy_apply
+    from xuav_jax.sim import features
 
     params, _ = load_policy_params(checkpoint, features.NUM_FEATURES, features.NUM_ACTIONS)
     policy_fn, desc = load_policy_fn("sac", checkpoint)

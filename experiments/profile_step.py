@@ -31,15 +31,14 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from xuav_jax import cli
-
 import jax
 import jax.numpy as jnp
 
 from experiments.bench_env import _ints, time_step
-from xuav_jax import depth, tree
-from xuav_jax.env import EnvConfig, make_env
+from xuav_jax import cli, tree
 from xuav_jax.scenes.layout import WORKSPACE_HALF
+from xuav_jax.sim import depth
+from xuav_jax.sim.env import EnvConfig, make_env
 
 RESULTS = Path(__file__).resolve().parent / "results"
 FULL_STEP = object()  # a part timed by bench_env.time_step
@@ -85,7 +84,7 @@ def _pose_scan(fn, n: int, scan: int):
 
 def _step_scan(env, n: int, scan: int):
     """Full env steps with random actions (as bench_env), episode resets included."""
-    from xuav_jax.wrappers import auto_reset
+    from xuav_jax.sim.wrappers import auto_reset
 
     env = auto_reset(env)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(2), n))
@@ -99,7 +98,7 @@ def _step_scan(env, n: int, scan: int):
 
 def _physics_scan(env, n: int, scan: int):
     """The control step's MJX substeps alone (``dynamics.physics_step``: the velocity controller included)."""
-    from xuav_jax import dynamics
+    from xuav_jax.sim import dynamics
 
     data = jax.vmap(lambda _: env._data0)(jnp.arange(n))
 

@@ -37,8 +37,8 @@ def run(steps: int, learning_starts: int, seed: int = 0) -> dict:
 
     from xuav_jax import tree
     from xuav_jax.config import preset
-    from xuav_jax.env import make_env
     from xuav_jax.sac.training import make_trainer
+    from xuav_jax.sim.env import make_env
 
     config = preset("cpu")
     for path, value in (("train.total_env_steps", steps), ("train.learning_starts", learning_starts),

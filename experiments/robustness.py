@@ -5,7 +5,7 @@ flies each policy on the rows of Table I (the committed suburban and urban scene
 unseen layouts 1-3 of each kind, ``--episodes`` each, the episodes of ``python -m
 xuav_jax.eval``) in every wind x noise condition: wind of mean speed W m/s in a random
 direction per episode with Ornstein-Uhlenbeck gusts of ``--gust-ratio`` x W (m/s, 2 s
-correlation time; :mod:`xuav_jax.disturbances`), and depth noise off, ZED 2-like (sigma =
+correlation time; :mod:`xuav_jax.sim.disturbances`), and depth noise off, ZED 2-like (sigma =
 0.0033 d^2, 2% pixel dropout) or twice that.  Writes ``experiments/results/robustness.json``
 (after every condition, so a killed sweep keeps what it measured) and a plot of success
 against wind speed per scene and noise level.
@@ -60,10 +60,10 @@ def build_parser():
 
 
 def run(args) -> int:
-    from xuav_jax.env import EnvConfig, make_env
-    from xuav_jax.evaluation import evaluate
-    from xuav_jax.policy import default_policy
-    from xuav_jax.disturbances import DepthNoiseConfig, WindConfig
+    from xuav_jax.flight.policy import default_policy
+    from xuav_jax.flight.table import evaluate
+    from xuav_jax.sim.disturbances import DepthNoiseConfig, WindConfig
+    from xuav_jax.sim.env import EnvConfig, make_env
 
     policies = [x for x in args.policies.split(",") if x] if args.policies else [str(default_policy())]
     missing = [p for p in policies if not Path(p).is_file()]

@@ -42,7 +42,7 @@ def main(argv=None) -> int:
         p.error("validation seeds must be non-negative, not 1-3 (reported) and below 1000 (trained on)")
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
-    from xuav_jax.evaluation import evaluate
+    from xuav_jax.flight.table import evaluate
 
     try:
         config = cli.env_config(args, scene="suburban")

@@ -25,13 +25,13 @@ import sys
 import zipfile
 from pathlib import Path
 
-from xuav_jax import cli
-
 import numpy as np
+
+from xuav_jax import cli
 
 
 def _counterfactuals(obs: np.ndarray) -> dict[str, np.ndarray]:
-    from xuav_jax import features
+    from xuav_jax.sim import features
 
     out = {"base": obs.copy()}
     o = obs.copy()
@@ -57,9 +57,9 @@ def probe(recording: Path, policies: list[str]) -> list[dict]:
     import jax
     import jax.numpy as jnp
 
-    from xuav_jax import features
-    from xuav_jax.env import TIME_LIMIT
-    from xuav_jax.policy import load as load_policy_fn
+    from xuav_jax.flight.policy import load as load_policy_fn
+    from xuav_jax.sim import features
+    from xuav_jax.sim.env import TIME_LIMIT
 
     d = np.load(recording, allow_pickle=False)
     fns = {p: jax.jit(load_policy_fn("sac", p)[0]) for p in policies}

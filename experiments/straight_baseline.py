@@ -1,7 +1,7 @@
 """How often does flying straight at the goal crash?  (Scene hardness, issue: >= 40%.)
 
 ``python -m experiments.straight_baseline [--episodes 100] [--seed 0]`` runs the scripted
-straight controller (:func:`xuav_jax.baselines.straight_policy`) on 100 random-goal episodes
+straight controller (:func:`xuav_jax.flight.baselines.straight_policy`) on 100 random-goal episodes
 in each committed scene and writes ``experiments/results/straight_baseline.json``.
 """
 
@@ -14,13 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-from xuav_jax import cli
-
 import jax
 
-from xuav_jax.baselines import straight_policy
-from xuav_jax.env import make_env
-from xuav_jax.rollout import outcome_counts, run_episodes
+from xuav_jax import cli
+from xuav_jax.flight.baselines import straight_policy
+from xuav_jax.sim.env import make_env
+from xuav_jax.sim.rollout import outcome_counts, run_episodes
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

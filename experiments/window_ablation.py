@@ -77,10 +77,10 @@ def run(args) -> int:
     import jax
 
     import experiments.explanation_trust as T
-    from xuav_jax import features
     from xuav_jax.explain.attribution import make_batched_attribution
-    from xuav_jax.policy import load as load_policy
+    from xuav_jax.flight.policy import load as load_policy
     from xuav_jax.sac import load_policy_params, policy_apply
+    from xuav_jax.sim import features
 
     out = Path(args.out)
     if not out.resolve().parent.is_dir():

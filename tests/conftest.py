@@ -13,8 +13,8 @@ if "XUAV_TEST_NO_CACHE" not in os.environ and "JAX_COMPILATION_CACHE_DIR" not in
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-from xuav_jax.env import make_env  # noqa: E402
-from xuav_jax.wrappers import AutoReset  # noqa: E402
+from xuav_jax.sim.env import make_env  # noqa: E402
+from xuav_jax.sim.wrappers import AutoReset  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -37,8 +37,8 @@ def vmapped(suburban_env):
 @pytest.fixture(scope="session")
 def small_recording(tmp_path_factory):
     """A 4-episode suburban recording of the shipped policy (what explain, the trust suite and the report read)."""
-    from xuav_jax.env import EnvConfig
-    from xuav_jax.evaluation import evaluate
+    from xuav_jax.flight.table import evaluate
+    from xuav_jax.sim.env import EnvConfig
 
     out = tmp_path_factory.mktemp("rec")
     evaluate(EnvConfig(), 4, 0, "sac", None, out, quiet=True, plot=False)

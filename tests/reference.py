@@ -15,7 +15,7 @@ def _sdf(kind, local, size):
 
 def surface_distance(obstacles: dict, points) -> np.ndarray:
     """Exact distance (M,) (or a float for one point) from points (M, 3) to the nearest surface of
-    ``obstacles`` (:func:`xuav_jax.depth.obstacle_arrays`), evaluating every geom."""
+    ``obstacles`` (:func:`xuav_jax.sim.depth.obstacle_arrays`), evaluating every geom."""
     p = np.atleast_2d(np.asarray(points, np.float64))
     best = np.full(len(p), np.inf)
     for kind, a in obstacles.items():

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from xuav_jax import features
 from xuav_jax.explain import attribution as A
 from xuav_jax.explain.text import OBSTACLE_MIN_VALUE, explanation_line, is_obstacle, ranking
+from xuav_jax.sim import features
 
 N = features.NUM_FEATURES
 CONTRIBUTIONS = [m for m in A.METHODS if A.METHODS[m].uses_reference]

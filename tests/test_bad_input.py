@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from xuav_jax import features
+from xuav_jax.sim import features
 
 
 def _digest(folder: Path) -> dict:
@@ -72,7 +72,7 @@ def _runs(d: Path) -> None:
     """Run folders ``release ship`` must refuse: each has every file, one of them bad."""
     from flax import serialization
 
-    from xuav_jax.policy import default_policy
+    from xuav_jax.flight.policy import default_policy
 
     shipped = default_policy()
     result = {"wall_clock_s": 12.5, "env_steps": 480000, "device": "cpu: cpu", "final_success_rate": 0.9,
@@ -259,7 +259,7 @@ def test_release(argv, message, capsys, files, tmp_path, monkeypatch):
 
 def test_a_failed_eval_keeps_the_previous_recording(tmp_path, capsys, files):
     """A killed or failed eval leaves the last recording whole (writes are atomic)."""
-    from xuav_jax import recording
+    from xuav_jax.flight import recording
 
     out = tmp_path / "eval"
     out.mkdir()
@@ -272,7 +272,7 @@ def test_a_failed_eval_keeps_the_previous_recording(tmp_path, capsys, files):
 
 def test_a_finished_run_ships(tmp_path, files):
     """The run ``release ship`` accepts: its policy and card land whole, mode 0644, and load."""
-    from xuav_jax import policy
+    from xuav_jax.flight import policy
     from xuav_jax.release import ship
 
     target = tmp_path / "assets" / "suburban_sac.msgpack"
@@ -321,7 +321,7 @@ def _umask() -> int:
 
 def test_recorded_values_past_a_flight_are_not_checked(files):
     """Only the steps a flight has are checked: what follows its end is padding nobody reads."""
-    from xuav_jax import recording
+    from xuav_jax.flight import recording
 
     if not (files / "nan_padding.npz").exists():
         pytest.skip("every flight of the small recording runs to the time limit")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-import xuav_jax.env as env_module
+import xuav_jax.sim.env as env_module
 from experiments import bench_env, bench_sac, profile_step
 
 ROOT = Path(__file__).resolve().parents[1]

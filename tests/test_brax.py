@@ -7,14 +7,14 @@ import jax
 import numpy as np
 import pytest
 
-from xuav_jax.wrappers import brax_compat
+from xuav_jax.sim.wrappers import brax_compat
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
 def env():
-    from xuav_jax.env import make_env
+    from xuav_jax.sim.env import make_env
 
     brax_compat()
     return make_env("suburban", heading_table=72, goal_table=360, max_steps=100)
@@ -73,8 +73,8 @@ def test_brax_wrappers_give_fresh_episodes(env):
     import jax.numpy as jnp
     from brax.envs.wrappers import training
 
-    from xuav_jax.env import CRASH, TIME_LIMIT
-    from xuav_jax.wrappers import AutoReset
+    from xuav_jax.sim.env import CRASH, TIME_LIMIT
+    from xuav_jax.sim.wrappers import AutoReset
 
     n, steps, limit = 6, 100, 20
     short = env.with_changes(max_steps=limit, reward=dataclasses.replace(env.config.reward, d_crash=9.0))  # some crash

@@ -7,8 +7,8 @@ import pytest
 from reference import surface_distance
 
 from experiments import crash_report
-from xuav_jax import depth, features
-from xuav_jax.env import CRASH, SUCCESS
+from xuav_jax.sim import depth, features
+from xuav_jax.sim.env import CRASH, SUCCESS
 
 pytestmark = pytest.mark.slow  # experiments/ is research: only the slow tests import it
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from reference import surface_distance
 
-from xuav_jax import depth, features
 from xuav_jax._quiet import mujoco, ray_geom
 from xuav_jax.scenes.layout import Layout, Primitive
 from xuav_jax.scenes.mjcf import layout_to_xml
+from xuav_jax.sim import depth, features
 
 CAM = depth.CameraConfig()
 

@@ -10,10 +10,10 @@ import pytest
 from reference import surface_distance
 
 from experiments.depth_fidelity import DenseReference, feature_depths, witness
-from xuav_jax import depth
 from xuav_jax._quiet import mujoco
 from xuav_jax.scenes.layout import Layout, Primitive
 from xuav_jax.scenes.mjcf import layout_to_xml
+from xuav_jax.sim import depth
 
 pytestmark = pytest.mark.slow  # imports the dense reference of experiments/depth_fidelity
 
@@ -173,7 +173,7 @@ def test_grid_features_compile_once_per_camera(suburban_env):
 ])
 def test_camera_settings_it_cannot_honour_raise(override):
     from xuav_jax import tree
-    from xuav_jax.env import EnvConfig
+    from xuav_jax.sim.env import EnvConfig
 
     with pytest.raises(tree.ConfigError) as err:
         tree.validate(EnvConfig(camera=dataclasses.replace(EXACT, **override)))

@@ -7,10 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from xuav_jax import depth, features
-from xuav_jax.baselines import straight_policy
-from xuav_jax.env import CRASH, OUTCOMES, SceneError, make_env
-from xuav_jax.wrappers import AutoReset
+from xuav_jax.flight.baselines import straight_policy
+from xuav_jax.sim import depth, features
+from xuav_jax.sim.env import CRASH, OUTCOMES, SceneError, make_env
+from xuav_jax.sim.wrappers import AutoReset
 
 
 def test_feature_names_and_order():

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from xuav_jax import features
-from xuav_jax.env import EnvConfig
-from xuav_jax.evaluation import evaluate, format_table
+from xuav_jax.flight.table import evaluate, format_table
+from xuav_jax.sim import features
+from xuav_jax.sim.env import EnvConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -4,12 +4,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from xuav_jax import features
 from xuav_jax.explain import explain_window
 from xuav_jax.explain.attribution import make_window_gradients
 from xuav_jax.explain.classes import NONE, classify_velocity, classify_yaw, velocity_command
 from xuav_jax.explain.text import describe, explanation_line, top_features
 from xuav_jax.explain.visual import VisualConfig, flood_fill, seed_pixel
+from xuav_jax.sim import features
 
 F = {name: i for i, name in enumerate(features.FEATURE_NAMES)}
 

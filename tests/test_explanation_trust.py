@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from experiments import explanation_trust as T
-from xuav_jax import features
 from xuav_jax.explain.attribution import METHODS, make_batched_attribution
+from xuav_jax.sim import features
 
 pytestmark = pytest.mark.slow  # experiments/ is research: only the slow tests import it
 
@@ -81,7 +81,7 @@ def test_spearman_rows_and_jaccard():
 def test_randomised_params_change_only_the_named_layers():
     import jax
 
-    from xuav_jax.policy import default_policy
+    from xuav_jax.flight.policy import default_policy
     from xuav_jax.sac import load_policy_params
 
     params, _ = load_policy_params(default_policy())

@@ -15,9 +15,9 @@ import jax
 import numpy as np
 import pytest
 
-from xuav_jax.parallel import DeviceError, device_mesh
 from xuav_jax import tree
 from xuav_jax.config import PRESETS
+from xuav_jax.parallel import DeviceError, device_mesh
 from xuav_jax.sac.training import check_split
 
 REPO = Path(__file__).resolve().parents[1]
@@ -89,8 +89,8 @@ def _child_rollout(arrays: dict) -> dict:
 
     import jax.numpy as jnp
 
-    from xuav_jax.rollout import run_episodes
     from xuav_jax.sac.toy import PointToTarget
+    from xuav_jax.sim.rollout import run_episodes
 
     class Pose(NamedTuple):
         qpos: jax.Array  # (3,): the 2-D point, a zero "yaw"

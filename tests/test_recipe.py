@@ -5,7 +5,7 @@ import json
 import pytest
 
 from xuav_jax import release
-from xuav_jax.recipe import parse_seeds
+from xuav_jax.flight.seeds import parse_seeds
 
 
 def test_seed_lists():

@@ -50,10 +50,10 @@ def _manifest_and_blob(html: str):
 
 
 def test_page_is_self_contained_and_holds_the_explanations(recording, outputs):
-    from xuav_jax import features
-    from xuav_jax.policy import load as load_policy_fn
     from xuav_jax.explain import explain_window
     from xuav_jax.explain.attribution import make_window_gradients
+    from xuav_jax.flight.policy import load as load_policy_fn
+    from xuav_jax.sim import features
 
     html = (outputs / "r.html").read_text()
     assert "default-src 'none'" in html  # the page may fetch nothing
@@ -85,10 +85,10 @@ def test_page_is_self_contained_and_holds_the_explanations(recording, outputs):
 def test_glb_holds_the_mjcf_obstacles_and_every_flight(recording, outputs):
     import trimesh
 
-    from xuav_jax import depth
     from xuav_jax._quiet import mujoco
-    from xuav_jax.scenes.loading import load_model as load_scene_model
     from xuav_jax.report.glb import Z_UP_TO_Y_UP
+    from xuav_jax.scenes.loading import load_model as load_scene_model
+    from xuav_jax.sim import depth
 
     scene = trimesh.load(outputs / "scene.glb", file_type="glb")
     model = load_scene_model("urban")

@@ -27,8 +27,8 @@ def _need_chromium():
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    from xuav_jax.env import EnvConfig
-    from xuav_jax.evaluation import evaluate
+    from xuav_jax.flight.table import evaluate
+    from xuav_jax.sim.env import EnvConfig
 
     _need_chromium()
     out = tmp_path_factory.mktemp("browser")
@@ -64,9 +64,9 @@ _GRADS = []
 
 def _window_lines(rec, k, w):
     """What ``python -m xuav_jax.explain --episode k --window w`` computes."""
-    from xuav_jax.policy import load as load_policy_fn
     from xuav_jax.explain import explain_window
     from xuav_jax.explain.attribution import make_window_gradients
+    from xuav_jax.flight.policy import load as load_policy_fn
 
     if not _GRADS:
         _GRADS.append(make_window_gradients(load_policy_fn("sac", None)[0]))
@@ -123,8 +123,8 @@ def test_opens_without_errors_or_requests_and_the_scrubber_moves_the_step(page, 
 def test_depth_image_and_flood_fill_match_the_python_visual(page, report, urban_env):
     """The page re-renders the depth image in JavaScript (the exact camera, per pixel cell): it must
     be explain's image and masks, and each grid cell's minimum over its pixels the recorded feature."""
-    from xuav_jax import features
     from xuav_jax.explain.visual import Renderer, VisualConfig, segments
+    from xuav_jax.sim import features
 
     _, rec = report
     renderer, cfg = Renderer(urban_env), VisualConfig()
@@ -159,8 +159,8 @@ def test_depth_image_and_flood_fill_match_the_python_visual(page, report, urban_
 def test_depth_image_matches_python_near_and_inside_obstacles(page, urban_env):
     """Poses that flights seldom reach: beside obstacles (their bounding boxes across the camera's
     plane, so no pixel range bounds them) and inside one (every pixel 0)."""
-    from xuav_jax import depth
     from xuav_jax.explain.visual import Renderer
+    from xuav_jax.sim import depth
 
     renderer = Renderer(urban_env)
     arrays = depth.obstacle_arrays(urban_env.scene_model)

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from xuav_jax import reward
-from xuav_jax.reward import RewardConfig
+from xuav_jax.sim import reward
+from xuav_jax.sim.reward import RewardConfig
 
 CFG = RewardConfig()
 

@@ -10,7 +10,6 @@ import pytest
 
 from xuav_jax import tree
 from xuav_jax.config import PRESETS, default_preset_name
-from xuav_jax.rollout import success_rate
 from xuav_jax.sac import (
     CheckpointError,
     export_policy,
@@ -25,6 +24,7 @@ from xuav_jax.sac.losses import make_losses
 from xuav_jax.sac.networks import LOG_STD_MAX, LOG_STD_MIN, make_networks
 from xuav_jax.sac.replay import Transition, replay_add, replay_init, replay_sample
 from xuav_jax.sac.toy import PointToTarget
+from xuav_jax.sim.rollout import success_rate
 
 TINY = tree.replace_by_name(
     PRESETS["cpu"],

@@ -10,8 +10,8 @@ import pytest
 
 from xuav_jax import scenes
 from xuav_jax._quiet import mujoco
-from xuav_jax.scenes.loading import scene_path
 from xuav_jax.scenes.layout import START_CLEAR_RADIUS, WORKSPACE_HALF
+from xuav_jax.scenes.loading import scene_path
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -62,8 +62,8 @@ def test_urban_contents():
 def test_start_is_clear(kind, seed):
     from reference import surface_distance
 
-    from xuav_jax import depth
     from xuav_jax.scenes.loading import load_model
+    from xuav_jax.sim import depth
 
     obstacles = depth.obstacle_arrays(load_model(kind, seed))
     assert surface_distance(obstacles, (0.0, 0.0, 20.0)) > START_CLEAR_RADIUS - 1e-6

@@ -1,14 +1,14 @@
 """experiments.stall_probe: a timed-out flight's last action, with parts of the observation changed."""
 
-import pytest
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from experiments import stall_probe
-from xuav_jax import features
-from xuav_jax.env import SUCCESS, TIME_LIMIT
-from xuav_jax.policy import default_policy
-from xuav_jax.policy import load as load_policy_fn
+from xuav_jax.flight.policy import default_policy
+from xuav_jax.flight.policy import load as load_policy_fn
+from xuav_jax.sim import features
+from xuav_jax.sim.env import SUCCESS, TIME_LIMIT
 
 pytestmark = pytest.mark.slow  # experiments/ is research: only the slow tests import it
 

@@ -17,7 +17,14 @@ from flax import serialization
 
 from xuav_jax import train, tree
 from xuav_jax.config import PRESETS, Config
-from xuav_jax.sac import CheckpointError, load_checkpoint, load_policy, make_trainer, read_checkpoint_meta, save_checkpoint
+from xuav_jax.sac import (
+    CheckpointError,
+    load_checkpoint,
+    load_policy,
+    make_trainer,
+    read_checkpoint_meta,
+    save_checkpoint,
+)
 from xuav_jax.sac.loop import run_training
 from xuav_jax.sac.run_folder import CHECKPOINT
 from xuav_jax.sac.toy import PointToTarget
@@ -113,7 +120,7 @@ class NanAfter(PointToTarget):
 
 
 def test_nan_guard_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(train, "make_environments", lambda name, config: (NanAfter(nan_from=25), None, "toy"))  # call 3
+    monkeypatch.setattr("xuav_jax.sac.loop.make_environments", lambda name, config: (NanAfter(nan_from=25), None, "toy"))  # call 3
     argv = ["--env", "toy", "--runs-dir", str(tmp_path), "--name", "nan", "--total-env-steps", "800", *_flags(SMALL)]
     assert train.main(argv) == 1
     err = capsys.readouterr().err.strip().splitlines()
@@ -150,7 +157,7 @@ def test_evaluations_during_training_fly_the_selection_env(tmp_path):
 
 
 def test_policy_card_documents_the_forward_pass(tmp_path):
-    from xuav_jax.policy import numpy_forward
+    from xuav_jax.flight.policy import numpy_forward
     from xuav_jax.sac import load_policy_params
 
     config = tree.replace_by_name(CONFIG, total_env_steps=160)

@@ -2,7 +2,7 @@
 
 A bad argument, value or input file a user can fix ends in ``error: <one line>`` on stderr and
 exit status 2, never a usage block or a traceback: :class:`OneLineParser` for argparse's own
-errors, :func:`main` for the errors the program raises (:data:`USER_ERRORS`).
+errors, :func:`main` for the errors the program raises (every :class:`xuav_jax.errors.UserError`).
 """
 
 from __future__ import annotations
@@ -16,14 +16,12 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Sequence
 
+from xuav_jax.errors import UsageError, UserError  # noqa: F401  (UsageError: the commands raise it from here)
+
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed
 MAX_EPISODES = 20_000
 """the most episodes one command flies or re-flies (eval, explain, report, release table): the
 recording keeps every step, about 70 kB an episode, so 20,000 is about 1.4 GB"""
-
-
-class UsageError(Exception):
-    """A bad argument or input a user can fix: one line on stderr, exit status 2."""
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -146,7 +144,7 @@ def add_set_argument(parser: argparse.ArgumentParser, scope: str = "env") -> Non
 
 
 def env_config(args, **fields):
-    """The :class:`xuav_jax.env.EnvConfig` of a command's ``--set env.*`` overrides plus ``fields``
+    """The :class:`xuav_jax.sim.env.EnvConfig` of a command's ``--set env.*`` overrides plus ``fields``
     (e.g. ``scene=args.scene``); ``UsageError`` for a bad override or value."""
     import dataclasses
 
@@ -162,32 +160,6 @@ def env_config(args, **fields):
     return root.env
 
 
-def _user_errors() -> tuple[type, ...]:
-    from xuav_jax.scenes.loading import SceneError
-    from xuav_jax.tree import ConfigError
-
-    errors = [UsageError, ConfigError, SceneError]
-    try:
-        from xuav_jax.sac.checkpoint import CheckpointError
-
-        errors.append(CheckpointError)
-    except ImportError:  # pragma: no cover
-        pass
-    try:
-        from xuav_jax.recording import RecordingError
-
-        errors.append(RecordingError)
-    except ImportError:
-        pass
-    try:
-        from xuav_jax.parallel import DeviceError
-
-        errors.append(DeviceError)
-    except ImportError:  # pragma: no cover
-        pass
-    return tuple(errors)
-
-
 def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` and call ``run(args)``; every user error becomes one line and exit 2."""
     try:
@@ -196,6 +168,6 @@ def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentPars
         return int(e.code or 0)
     try:
         return run(args)
-    except _user_errors() as e:
+    except UserError as e:
         print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2

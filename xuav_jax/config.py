@@ -1,9 +1,9 @@
 """The one config tree: ``Config(env, train, sac)``, its presets, and overrides from command lines.
 
-    env     EnvConfig (xuav_jax.env): scene, layouts, episodes, physics
-      camera  CameraConfig (xuav_jax.depth): the depth camera
-      reward  RewardConfig (xuav_jax.reward): eqs. (1)-(5)
-      starts  StartConfig (xuav_jax.starts): where training episodes start
+    env     EnvConfig (xuav_jax.sim.env): scene, layouts, episodes, physics
+      camera  CameraConfig (xuav_jax.sim.depth): the depth camera
+      reward  RewardConfig (xuav_jax.sim.reward): eqs. (1)-(5)
+      starts  StartConfig (xuav_jax.sim.starts): where training episodes start
     train   TrainConfig (xuav_jax.sac.config): the loop, budgets, evaluations
     sac     SACConfig (xuav_jax.sac.config): the algorithm
 
@@ -19,9 +19,10 @@ from __future__ import annotations
 import dataclasses
 
 from xuav_jax import tree
-from xuav_jax.env import EnvConfig
 from xuav_jax.sac.config import SACConfig, TrainConfig
-from xuav_jax.starts import StartConfig
+from xuav_jax.scenes.splits import VALIDATION_LAYOUTS
+from xuav_jax.sim.env import EnvConfig
+from xuav_jax.sim.starts import StartConfig
 from xuav_jax.tree import ConfigError
 
 
@@ -54,7 +55,7 @@ _RECIPE = Config(
         checkpoint_every_s=120.0,
         replay_capacity=1_000_000,
         updates_per_iteration=2,
-        select_scene_seeds=(4, 5, 6),
+        select_scene_seeds=VALIDATION_LAYOUTS,
         eval_during_episodes=300,
     ),
     sac=SACConfig(critic_layer_norm=False),

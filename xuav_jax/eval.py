@@ -39,7 +39,7 @@ def build_parser():
 
 
 def run(args) -> int:
-    from xuav_jax.evaluation import evaluate, format_table
+    from xuav_jax.flight.table import evaluate, format_table
     from xuav_jax.parallel import device_mesh
 
     device_mesh(args.devices, local=True)  # DeviceError (exit 2) before any work

@@ -19,6 +19,8 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from xuav_jax.errors import UserError
+
 AXIS = "devices"
 """Name of the mesh axis the envs, the replay buffer and the batches are split over."""
 
@@ -26,7 +28,7 @@ REPLICATED = PartitionSpec()
 SPLIT = PartitionSpec(AXIS)  # leading axis split over the devices
 
 
-class DeviceError(ValueError):
+class DeviceError(UserError):
     """A device count that cannot work (too many, or not dividing a size); one-line message."""
 
 

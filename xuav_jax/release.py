@@ -2,7 +2,7 @@
 
     python -m xuav_jax.release ship --run runs/<name>     # the run's policy becomes the shipped one
     python -m xuav_jax.release table                      # Table I of the shipped policy, every row
-    python -m xuav_jax.release seeds --preset cpu --seeds 0-7   # the recipe over seeds (xuav_jax.recipe)
+    python -m xuav_jax.release seeds --preset cpu --seeds 0-7   # the recipe over seeds (xuav_jax.flight.seeds)
 
 ``ship`` copies the run's exported policy to ``xuav_jax/assets/policies/suburban_sac.*`` and
 writes its card: the config tree, the preset and command that trained it, the env steps, the
@@ -23,18 +23,16 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
-from xuav_jax.policy import default_policy
-
-UNSEEN_LAYOUTS = (1, 2, 3)
-"""the generated layouts every table reports: never trained on, never used to choose a policy"""
+from xuav_jax.flight.policy import default_policy
+from xuav_jax.scenes.splits import TABLE_ROWS, UNSEEN_LAYOUTS
 
 
 def table_rows(checkpoint: str | None = None, episodes: int = 100, seed: int = 0, scene_seeds=UNSEEN_LAYOUTS,
                straight: bool = True, out_dir: Path | None = None, quiet: bool = True, log=print) -> list[dict]:
     """Table I rows: per scene kind, the committed scene then ``scene_seeds``; the SAC policy and,
     with ``straight``, the baseline.  Recordings and top views go under ``out_dir`` (default runs/table)."""
-    from xuav_jax.env import EnvConfig
-    from xuav_jax.evaluation import evaluate, format_table
+    from xuav_jax.flight.table import evaluate, format_table
+    from xuav_jax.sim.env import EnvConfig
 
     out_dir = Path(out_dir or "runs/table")
     rows = []
@@ -62,9 +60,9 @@ def _finished_run(run: Path) -> tuple[dict, dict]:
 
     import numpy as np
 
-    from xuav_jax import features
-    from xuav_jax.policy import numpy_forward
+    from xuav_jax.flight.policy import numpy_forward
     from xuav_jax.sac.checkpoint import CheckpointError, load_policy_params
+    from xuav_jax.sim import features
 
     for name in ("policy.msgpack", "policy.json", "result.json"):
         if not (run / name).is_file():
@@ -178,7 +176,7 @@ def build_parser() -> cli.OneLineParser:
 def _seeds_arg(text: str) -> list[int]:
     import argparse
 
-    from xuav_jax.recipe import parse_seeds
+    from xuav_jax.flight.seeds import parse_seeds
 
     try:
         return parse_seeds(text)
@@ -187,10 +185,11 @@ def _seeds_arg(text: str) -> list[int]:
 
 
 def run_seeds(args) -> int:
-    """``release seeds``: every value checked, then :func:`xuav_jax.recipe.run_seeds`."""
+    """``release seeds``: every value checked, then :func:`xuav_jax.flight.seeds.run_seeds`."""
     from xuav_jax import config as cfg
     from xuav_jax import tree
-    from xuav_jax.recipe import markdown, run_seeds as train_and_score
+    from xuav_jax.flight.seeds import markdown
+    from xuav_jax.flight.seeds import run_seeds as train_and_score
     from xuav_jax.sac.replay import check_replay_fits
 
     config = tree.apply(cfg.preset(args.preset), args.overrides)
@@ -203,7 +202,7 @@ def run_seeds(args) -> int:
         raise cli.UsageError(f"--name {name!r} must be a plain folder name inside --runs-dir (no '/', not starting with '.')")
     run_dir = Path(args.runs_dir) / name
     out = Path(args.out or Path("experiments/results") / f"seeds_{args.preset}_recipe")
-    from xuav_jax.features import NUM_ACTIONS, NUM_FEATURES
+    from xuav_jax.sim.features import NUM_ACTIONS, NUM_FEATURES
 
     check_replay_fits(config.train.replay_capacity, len(args.seeds), NUM_FEATURES, NUM_ACTIONS)
     cli.writable_folder(run_dir)
@@ -218,7 +217,6 @@ def run_seeds(args) -> int:
                                  "choose another --name or delete it")
         print(f"resuming {run_dir} at env step {meta['env_steps']:,}", flush=True)
     command = "python -m xuav_jax.release " + " ".join(sys.argv[1:])
-    from xuav_jax.evaluation import TABLE_ROWS
 
     rows = TABLE_ROWS if args.rows == "all" else tuple(r for r in TABLE_ROWS if r[1] is None)
     from xuav_jax.sac.loop import Interrupted, NonFiniteError
@@ -251,8 +249,7 @@ def run(args) -> int:
         card = ship(Path(args.run), args.trained_by, args.commit, preset=args.preset)
         print(f"shipped {args.run} -> {default_policy()} (final success {card['success_rates']})")
         return 0
-    from xuav_jax.evaluation import format_table
-
+    from xuav_jax.flight.table import format_table
     from xuav_jax.report import atomic_write_bytes
 
     if args.checkpoint and not Path(args.checkpoint).is_file():

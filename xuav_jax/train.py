@@ -140,22 +140,6 @@ def resolve(args, lead: bool = True) -> tuple[cfg.Config, str, Path]:
     return config, env_name, run_dir
 
 
-def make_environments(env_name: str, config: cfg.Config):
-    """The training env and the selection env (validation layouts, or None) of a run."""
-    if env_name == "toy":
-        from xuav_jax.sac.toy import PointToTarget
-
-        return PointToTarget(), None, "toy"
-    from xuav_jax.env import make_env
-
-    env = make_env(config.env)
-    seeds = config.train.select_scene_seeds
-    if not (seeds and config.train.eval_every_steps > 0):
-        return env, None, env.scene_name
-    select = make_env(config.env, seeds=seeds)
-    return env, select.fixed_start(), f"{select.scene_name} (scene seeds {', '.join(map(str, seeds))})"
-
-
 def _progress(config: cfg.Config, start_steps: int):
     """The progress callback: a tqdm bar on a terminal, else a line every 30 s and per evaluation."""
     t = config.train
@@ -189,6 +173,7 @@ def run(args, argv) -> int:
     import jax
 
     from xuav_jax.parallel import device_mesh, initialize_distributed
+    from xuav_jax.sac import loop
     from xuav_jax.sac.loop import Interrupted, NonFiniteError, run_training
     from xuav_jax.sac.training import check_split
 
@@ -197,8 +182,8 @@ def run(args, argv) -> int:
     lead = jax.process_index() == 0
     config, env_name, run_dir = resolve(args, lead)
     check_split(config.train, config.sac, mesh.size)
-    from xuav_jax.features import NUM_ACTIONS, NUM_FEATURES
     from xuav_jax.sac.replay import check_replay_fits
+    from xuav_jax.sim.features import NUM_ACTIONS, NUM_FEATURES
 
     check_replay_fits(config.train.replay_capacity // mesh.size, 1, NUM_FEATURES, NUM_ACTIONS, mesh.devices.flat[0])
     if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
@@ -208,7 +193,7 @@ def run(args, argv) -> int:
             run_dir.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise cli.UsageError(f"cannot write the run folder {run_dir}: {e.strerror or e}") from None
-    env, select_env, selection_name = make_environments(env_name, config)
+    env, select_env, selection_name = loop.make_environments(env_name, config)
     preset = args.preset or ("" if args.resume else cfg.default_preset_name())
     if lead and preset in RATE and not args.resume:
         print(f"training {config.train.total_env_steps:,} env steps: about {config.train.total_env_steps / RATE[preset] / 60 + 1:.0f} "

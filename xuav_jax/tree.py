@@ -2,7 +2,7 @@
 
 A config node is a frozen dataclass whose fields are leaves (numbers, strings, flags, tuples
 of ints, ``None``-able ints) or further nodes.  Each field is documented once, by the string
-literal under it (an attribute docstring, as in :class:`xuav_jax.env.EnvConfig`); that text
+literal under it (an attribute docstring, as in :class:`xuav_jax.sim.env.EnvConfig`); that text
 is what every ``--help`` prints.  A node may define ``check(self) -> list[(bool, str)]``: its
 range checks, run by :func:`validate` (with every float leaf also checked for NaN and, unless
 its default is infinite, for infinity).  Paths are dotted: ``env.reward.alpha1``.
@@ -24,8 +24,10 @@ import types
 import typing
 from typing import Any, NamedTuple
 
+from xuav_jax.errors import UserError
 
-class ConfigError(ValueError):
+
+class ConfigError(UserError):
     """A config value or override that cannot make a run (one-line message)."""
 
 

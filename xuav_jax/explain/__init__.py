@@ -12,7 +12,6 @@ from typing import Callable
 
 import numpy as np
 
-from xuav_jax import features
 from xuav_jax.explain.classes import (
     NONE,
     ClassConfig,
@@ -22,6 +21,7 @@ from xuav_jax.explain.classes import (
     yaw_rate_command_deg,
 )
 from xuav_jax.explain.text import explanation_line
+from xuav_jax.sim import features
 
 DEFAULT_WINDOW = 5  # steps: 0.5 s at 10 Hz (paper IV)
 

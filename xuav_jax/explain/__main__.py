@@ -22,7 +22,6 @@ import json
 import sys
 from pathlib import Path
 
-
 from xuav_jax import cli
 from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
@@ -69,12 +68,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
-    from xuav_jax import features
-    from xuav_jax import policy
     from xuav_jax.explain import distinguishable_windows, explain_window, nearest_windows
     from xuav_jax.explain.attribution import get_method, make_attribution
-
+    from xuav_jax.flight import policy
     from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.sim import features
 
     k = args.episode
     out = Path(args.out) if args.out else Path("runs") / "explain" / args.scene / (
@@ -131,9 +129,16 @@ def _run(args) -> int:
                "reference": None if reference is None else dict(zip(features.FEATURE_NAMES, map(float, reference))),
                **e.to_json(), "nearest_distinguishable_windows": nearest}
     if not args.no_plots:
-        from xuav_jax.env import make_env
-        from xuav_jax.explain.visual import (Renderer, VisualConfig, plot_gradients, plot_visual, save_png, segments,
-                                             visual_rgb)
+        from xuav_jax.explain.visual import (
+            Renderer,
+            VisualConfig,
+            plot_gradients,
+            plot_visual,
+            save_png,
+            segments,
+            visual_rgb,
+        )
+        from xuav_jax.sim.env import make_env
 
         seed = int(rec.get("scene_seed", -1))
         env = make_env(cli.env_config(args, scene=args.scene, scene_seed=None if seed < 0 else seed))

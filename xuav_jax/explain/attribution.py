@@ -52,7 +52,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xuav_jax import features
+from xuav_jax.sim import features
 
 
 def feature_span() -> np.ndarray:

@@ -13,7 +13,7 @@ import dataclasses
 
 import numpy as np
 
-from xuav_jax import features
+from xuav_jax.sim import features
 
 NONE = "-"
 VELOCITY_CLASSES = ("Rapid Increase", "Gradual Increase", NONE, "Gradual Decrease", "Rapid Decrease")
@@ -35,7 +35,7 @@ class ClassConfig:
 
 
 def velocity_command(action: np.ndarray) -> np.ndarray:
-    """Velocity action in [-1, 1] -> command in m/s (see :mod:`xuav_jax.env`)."""
+    """Velocity action in [-1, 1] -> command in m/s (see :mod:`xuav_jax.sim.env`)."""
     return (np.asarray(action) + 1.0) * 0.5 * features.V_MAX
 
 

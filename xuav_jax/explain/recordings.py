@@ -38,8 +38,8 @@ def parse_reference(text: str, rec: dict) -> np.ndarray:
 def _simulate(scene: str, episodes: int, seed: int, overrides, path: Path, checkpoint: str | None) -> None:
     from xuav_jax import cli, tree
     from xuav_jax.config import Config
-    from xuav_jax.env import EnvConfig
-    from xuav_jax.evaluation import evaluate
+    from xuav_jax.flight.table import evaluate
+    from xuav_jax.sim.env import EnvConfig
 
     config = tree.apply(Config(env=EnvConfig(scene=scene)), overrides, allowed=("env.",)).env
     cli.remove_stale_temps(path)
@@ -47,7 +47,7 @@ def _simulate(scene: str, episodes: int, seed: int, overrides, path: Path, check
 
 
 def _read(path: Path) -> dict:
-    from xuav_jax import recording
+    from xuav_jax.flight import recording
 
     rec = recording.read(path)
     if str(rec.get("policy", "sac")) != "sac":
@@ -57,7 +57,7 @@ def _read(path: Path) -> dict:
 
 def _checkpoint(checkpoint: str | None, rec: dict | None) -> str:
     """The policy to explain with: ``checkpoint``, else the one the recording names, else the shipped one."""
-    from xuav_jax.policy import default_policy
+    from xuav_jax.flight.policy import default_policy
 
     named = str(rec.get("checkpoint", "")) if rec else ""
     return checkpoint or (named if named and Path(named).exists() else str(default_policy()))
@@ -65,7 +65,7 @@ def _checkpoint(checkpoint: str | None, rec: dict | None) -> str:
 
 def _flown_by(rec: dict, checkpoint: str) -> bool:
     """Whether the recording's actions came from these weights (its SHA-256 matches the file's)."""
-    from xuav_jax.policy import digest
+    from xuav_jax.flight.policy import digest
 
     return Path(checkpoint).exists() and str(rec.get("checkpoint_sha256", "")) == digest(checkpoint)
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from xuav_jax import features
 from xuav_jax.explain.classes import NONE, sign_of
+from xuav_jax.sim import features
 
 TOP_K = 3
 OBSTACLE_MIN_DEPTH_MARGIN = 1.0  # m below the 20 m range: about the depth camera's error there

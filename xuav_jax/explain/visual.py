@@ -4,7 +4,7 @@ The depth image of the window's first step is re-rendered from the recorded pose
 env's camera, ``upscale`` times finer than its ray image (``5 * rows_per_cell * upscale`` x
 ``5 * cols_per_cell * upscale`` pixels, 45 x 180 by default).  With the exact camera (the
 default) every pixel is a small cell of the same view, given its exact closest planar depth by
-the same function as the features (:func:`xuav_jax.depth.exact_depth_image`), so each grid
+the same function as the features (:func:`xuav_jax.sim.depth.exact_depth_image`), so each grid
 cell's minimum over its pixels *is* its feature (up to float32 rounding).  With the ray camera
 (``CameraConfig.method = 'rays'``) the pixels are rays and ``upscale`` must be odd, so that
 every low-resolution ray is also a ray of the high-resolution image (pixel ``(i, j)`` is
@@ -23,8 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xuav_jax import depth, features
 from xuav_jax.explain.text import is_obstacle
+from xuav_jax.sim import depth, features
 
 
 @dataclasses.dataclass(frozen=True)

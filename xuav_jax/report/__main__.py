@@ -94,7 +94,7 @@ def _load(args):
 
 
 def _policy(checkpoint: str):
-    from xuav_jax import policy
+    from xuav_jax.flight import policy
 
     return policy.load("sac", checkpoint)
 
@@ -166,8 +166,8 @@ def _run(args) -> int:
         raise UsageError(f"episode {k} is not in {rec_path} (episodes 0..{n_eps - 1})")
     policy_fn, _ = _policy(checkpoint)
 
-    from xuav_jax.explain.recordings import parse_reference
     from xuav_jax.explain.attribution import get_method
+    from xuav_jax.explain.recordings import parse_reference
     from xuav_jax.report.data import explain_episodes
     from xuav_jax.scenes.loading import load_model
 

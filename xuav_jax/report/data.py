@@ -19,12 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from xuav_jax import features
 from xuav_jax.explain import DEFAULT_WINDOW, WindowExplanation, explain_window
-from xuav_jax.explain.classes import VELOCITY_CLASSES, YAW_CLASSES
-
 from xuav_jax.explain.attribution import DEFAULT_METHOD, METHODS
+from xuav_jax.explain.classes import VELOCITY_CLASSES, YAW_CLASSES
 from xuav_jax.explain.text import OBSTACLE_MIN_VALUE  # noqa: E402  # noqa: E402  (the attribution methods --method accepts)
+from xuav_jax.sim import features
 
 OUTCOME_COLOURS = {"success": "#1565c0", "crash": "#d32f2f", "time_limit": "#ff8f00", "out_of_bounds": "#6a1b9a",
                    "running": "#616161"}
@@ -137,9 +136,9 @@ class Obstacle:
 
 
 def obstacles(model) -> list[Obstacle]:
-    """The scene's obstacles as the depth camera sees them (:func:`xuav_jax.depth.obstacle_arrays`)."""
-    from xuav_jax import depth
+    """The scene's obstacles as the depth camera sees them (:func:`xuav_jax.sim.depth.obstacle_arrays`)."""
     from xuav_jax._quiet import mujoco
+    from xuav_jax.sim import depth
 
     out = []
     for kind, a in depth.obstacle_arrays(model).items():
@@ -153,7 +152,7 @@ def obstacles(model) -> list[Obstacle]:
 
 
 def footprints(obs: list[Obstacle], altitude: float) -> list[dict]:
-    """Top-view shapes, by :func:`xuav_jax.topview.draw_obstacles`'s rules: dark if the obstacle
+    """Top-view shapes, by :func:`xuav_jax.report.topview.draw_obstacles`'s rules: dark if the obstacle
     reaches the flight level (a hazard), light if below; canopies cut at the flight level."""
     out = []
     for o in obs:
@@ -210,9 +209,9 @@ def payload(rec: dict, explained: dict[int, list[WindowExplanation]], model, met
     (indices into a table of distinct lines).  ``meta`` (scene, provenance, open episode)
     goes into the manifest as it is.
     """
-    from xuav_jax.depth import EXACT_CONSTANTS, CameraConfig
     from xuav_jax.explain.visual import VisualConfig
     from xuav_jax.scenes.layout import FLIGHT_ALTITUDE, WORKSPACE_HALF
+    from xuav_jax.sim.depth import EXACT_CONSTANTS, CameraConfig
 
     n_eps = rec["obs"].shape[1]
     lengths = [int(rec["length"][k]) for k in range(n_eps)]

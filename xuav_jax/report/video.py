@@ -29,13 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from xuav_jax import features
+from xuav_jax.errors import UserError
+from xuav_jax.sim import features
 
 BACKENDS = ("egl", "osmesa", "glfw")
 _HIDDEN = 5  # geom group not drawn
 
 
-class RendererError(Exception):
+class RendererError(UserError):
     """No offscreen OpenGL backend works here."""
 
 
@@ -143,9 +144,8 @@ def near_flight(obstacles, path_xy: np.ndarray, radius: float) -> set[str]:
 
 
 def _font(size: int):
-    from PIL import ImageFont
-
     import matplotlib
+    from PIL import ImageFont
 
     try:
         return ImageFont.truetype(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"), size)
@@ -198,10 +198,10 @@ def render_episode(model, rec: dict, k: int, windows: list, path, backend: str, 
     from tqdm import tqdm
 
     from xuav_jax._quiet import mujoco
-    from xuav_jax.scenes.loading import scene_path
     from xuav_jax.report.data import current_window, obstacles, outcome_name
     from xuav_jax.scenes import scene_xml
     from xuav_jax.scenes.layout import FLIGHT_ALTITUDE
+    from xuav_jax.scenes.loading import scene_path
 
     t_start = time.perf_counter()
     width, height = size

@@ -23,6 +23,7 @@ import jax
 import numpy as np
 from flax import serialization
 
+from xuav_jax.errors import UserError
 from xuav_jax.files import atomic_write_bytes  # noqa: F401  (re-exported: callers import it from here)
 from xuav_jax.sac.networks import actor_from_params, policy_apply
 from xuav_jax.tree import to_dict
@@ -31,7 +32,7 @@ CHECKPOINT_FORMAT = "xuav_jax.sac.checkpoint/2"
 POLICY_FORMAT = "xuav_jax.sac.policy/1"
 
 
-class CheckpointError(Exception):
+class CheckpointError(UserError):
     """A missing, corrupt or mismatching checkpoint or policy file (one-line message)."""
 
 
@@ -166,7 +167,7 @@ FORWARD_PASS = (
     "x_{i+1} = relu(x_i @ actor.params.hidden_i.kernel + hidden_i.bias) for each hidden layer; "
     "out = x_L @ head.kernel + head.bias, of size 2 * action_size = [mean (action_size), log_std (action_size)]; "
     "log_std is only used in training. float32; kernels are (inputs, outputs). "
-    "Reference: xuav_jax.policy.numpy_forward (plain numpy), xuav_jax.sac.policy_apply (jax)."
+    "Reference: xuav_jax.flight.policy.numpy_forward (plain numpy), xuav_jax.sac.policy_apply (jax)."
 )
 
 
@@ -191,7 +192,7 @@ def export_policy(path, policy_params: dict, config, obs_size: int, action_size:
         "actor_hidden": list(actor_from_params(params["actor"]).hidden),
         "activation": "relu",
         "forward_pass": FORWARD_PASS,
-        "inputs": "the 29 features of xuav_jax.features.FEATURE_NAMES, in that order, unnormalised",
+        "inputs": "the 29 features of xuav_jax.sim.features.FEATURE_NAMES, in that order, unnormalised",
         "outputs": "[velocity action, yaw-rate action] in [-1, 1]: v = (a0 + 1) / 2 * 8 m/s, omega = a1 * 80 deg/s (positive = right)",
         "weights": msgpack_path.name,
         "config": to_dict(config),

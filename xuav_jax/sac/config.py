@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from xuav_jax.scenes.splits import TRAINING_LAYOUT_SEED, UNSEEN_LAYOUTS
+
 
 @dataclasses.dataclass(frozen=True)
 class SACConfig:
@@ -109,7 +111,8 @@ class TrainConfig:
             (self.time_budget_s >= 0, "time_budget_s must be >= 0"),
             (self.eval_every_steps >= 0, "eval_every_steps must be >= 0"),
             (self.eval_during_episodes >= 1, "eval_during_episodes must be >= 1"),
-            (all(0 <= x < 1000 and x not in (1, 2, 3) for x in self.select_scene_seeds),
-             "select_scene_seeds must be validation layouts: >= 0, below 1000 (trained on) and not 1-3 (reported)"),
+            (all(0 <= x < TRAINING_LAYOUT_SEED and x not in UNSEEN_LAYOUTS for x in self.select_scene_seeds),
+             f"select_scene_seeds must be validation layouts: >= 0, below {TRAINING_LAYOUT_SEED} (trained on) "
+             f"and not {', '.join(map(str, UNSEEN_LAYOUTS))} (reported)"),
             (self.eval_episodes >= 0, "eval_episodes must be >= 0"),
         ]

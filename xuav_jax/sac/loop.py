@@ -18,9 +18,8 @@ import signal
 import time
 
 import jax
-import numpy as np
-
 import jax.numpy as jnp
+import numpy as np
 
 from xuav_jax.machine import fingerprint
 from xuav_jax.sac import checkpoint as ckpt
@@ -30,6 +29,22 @@ from xuav_jax.sac.training import make_trainer
 from xuav_jax.tree import to_dict
 
 FINAL_KEY_SALT = 0x5EED  # the final evaluation's episodes: the same on every call, apart from the selection's
+
+
+def make_environments(env_name: str, config):
+    """The training env and the selection env (validation layouts, or None) of a run."""
+    if env_name == "toy":
+        from xuav_jax.sac.toy import PointToTarget
+
+        return PointToTarget(), None, "toy"
+    from xuav_jax.sim.env import make_env
+
+    env = make_env(config.env)
+    seeds = config.train.select_scene_seeds
+    if not (seeds and config.train.eval_every_steps > 0):
+        return env, None, env.scene_name
+    select = make_env(config.env, seeds=seeds)
+    return env, select.fixed_start(), f"{select.scene_name} (scene seeds {', '.join(map(str, seeds))})"
 
 
 class NonFiniteError(Exception):

@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xuav_jax.rollout import outcome_counts, run_episodes
 from xuav_jax.sac import checkpoint as ckpt
 from xuav_jax.sac.networks import policy_apply
+from xuav_jax.sim.rollout import outcome_counts, run_episodes
 
 EVAL_KEY_SALT = 0xE7A1  # evaluation keys fold this into the run seed (the final evaluation uses another)
 

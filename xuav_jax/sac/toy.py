@@ -5,12 +5,12 @@ A point in ``[-bound, bound]^dims`` must reach a random target.  Observation
 velocity command (``vel = action * max_speed``).  Episode ends on success (within
 ``tolerance``), out of bounds, or the time limit (truncation).
 
-Contract (same as ``xuav_jax.env``): single-env ``reset(rng)`` / ``step(state, action)``
+Contract (same as ``xuav_jax.sim.env``): single-env ``reset(rng)`` / ``step(state, action)``
 returning ``brax.envs.base.State``, no reset inside ``step`` (training wraps it in
-:class:`xuav_jax.wrappers.AutoReset`); ``done`` is 1.0 on the step an episode ended;
+:class:`xuav_jax.sim.wrappers.AutoReset`); ``done`` is 1.0 on the step an episode ended;
 ``info['truncation']`` 1.0 when it ended only by the time limit; ``info['rng']`` the key of the
 next episode; ``info['goal']`` the target; ``info['outcome']`` an index into
-``xuav_jax.env.OUTCOMES``; ``metrics`` has 'success', 'crash', 'out_of_bounds', 'time_limit',
+``xuav_jax.sim.env.OUTCOMES``; ``metrics`` has 'success', 'crash', 'out_of_bounds', 'time_limit',
 'episode_return', 'episode_length'.
 """
 
@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from brax.envs.base import State
 
 import xuav_jax._quiet  # noqa: F401  (brax imports MuJoCo, which prints warp warnings)
-from brax.envs.base import State
 
 METRIC_NAMES = ("success", "crash", "out_of_bounds", "time_limit", "episode_return", "episode_length")
 
@@ -102,6 +102,6 @@ class PointToTarget:
             "episode_return": jnp.where(done, episode_return, 0.0),
             "episode_length": jnp.where(done, f32(step), 0.0),
         }
-        outcome = jnp.select([success, out_of_bounds, time_limit], [1, 3, 4], 0).astype(jnp.int32)  # xuav_jax.env.OUTCOMES
+        outcome = jnp.select([success, out_of_bounds, time_limit], [1, 3, 4], 0).astype(jnp.int32)  # xuav_jax.sim.env.OUTCOMES
         info = dict(info, pos=pos, vel=vel, step=step, outcome=outcome, truncation=f32(time_limit), **{"return": episode_return})
         return state.replace(obs=self._obs(pos, vel, target), reward=f32(reward), done=f32(done), metrics=metrics, info=info)

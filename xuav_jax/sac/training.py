@@ -124,7 +124,7 @@ def check_split(train: TrainConfig, sac: SACConfig, devices: int) -> None:
 def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = None, num_seeds: int = 1,
                  seed_axis: bool = False) -> Trainer:
     """Build the pure training functions for ``env`` (single-env ``reset``/``step``, vmapped
-    here; an env that does not reset itself is wrapped in :class:`xuav_jax.wrappers.AutoReset`).
+    here; an env that does not reset itself is wrapped in :class:`xuav_jax.sim.wrappers.AutoReset`).
 
     ``mesh``: a 1-D mesh over axis :data:`xuav_jax.parallel.AXIS` (default: the first device)
     whose devices share the envs, the replay and each batch; ``DeviceError`` if they do not
@@ -134,7 +134,7 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
     as the host loop (:mod:`xuav_jax.sac.loop`) holds every run; the compiled per-device
     program is the one-seed one, the axis added and removed around it.
     """
-    from xuav_jax.wrappers import auto_reset
+    from xuav_jax.sim.wrappers import auto_reset
 
     env = auto_reset(env)
     mesh = device_mesh(1) if mesh is None else mesh

@@ -13,7 +13,7 @@ from xuav_jax import cli
 from xuav_jax.scenes import SCENE_KINDS, generate, scene_xml
 from xuav_jax.scenes.loading import SceneError
 
-GOAL_BEARINGS = 3600  # as xuav_jax.env.EnvConfig.goal_table: 0.1 deg apart
+GOAL_BEARINGS = 3600  # as xuav_jax.sim.env.EnvConfig.goal_table: 0.1 deg apart
 
 
 def build_parser() -> cli.OneLineParser:
@@ -51,10 +51,10 @@ def check(path: str) -> int:
     """Load ``path`` as the env would; report obstacles, clear goal bearings and casting sizes."""
     import numpy as np
 
-    from xuav_jax import depth, features, starts
     from xuav_jax._quiet import mujoco
     from xuav_jax.scenes.layout import WORKSPACE_HALF
     from xuav_jax.scenes.loading import load_model
+    from xuav_jax.sim import depth, features, starts
 
     model = load_model(path=path)
     obstacles = depth.obstacle_arrays(model)
@@ -66,7 +66,7 @@ def check(path: str) -> int:
     print(f"{path}: obstacles {counts}, {len(bearings)} of {GOAL_BEARINGS} goal bearings clear, "
           f"rays cast per type {dict(zip(counts, tables.k))}")
     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "uav") < 0:
-        print("note: the file has no 'uav' body; the env flies its own (xuav_jax.dynamics), so none is needed")
+        print("note: the file has no 'uav' body; the env flies its own (xuav_jax.sim.dynamics), so none is needed")
     return 0
 
 

@@ -11,10 +11,11 @@ import os
 from pathlib import Path
 
 from xuav_jax._quiet import mujoco
+from xuav_jax.errors import UserError
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 
-class SceneError(ValueError):
+class SceneError(UserError):
     """A scene that cannot be loaded or used (unknown kind, missing or malformed MJCF); one line."""
 
 

@@ -1,9 +1,9 @@
-"""One MJCF writer for every scene kind; the UAV body it adds is :mod:`xuav_jax.dynamics`'s."""
+"""One MJCF writer for every scene kind; the UAV body it adds is :mod:`xuav_jax.scenes.uav`."""
 
 from __future__ import annotations
 
-from xuav_jax.dynamics import TIMESTEP, UAV_RGBA, actuators_xml, uav_body_xml
 from xuav_jax.scenes.layout import WORKSPACE_HALF, Layout
+from xuav_jax.scenes.uav import TIMESTEP, UAV_RGBA, actuators_xml, uav_body_xml
 
 MATERIALS = {
     "ground": (0.35, 0.45, 0.3, 1.0),

@@ -1,7 +1,7 @@
 // xuav_jax flight report: everything the page shows is drawn here from the inlined data
 // (manifest JSON + one deflated blob of typed arrays); nothing is fetched.
 // The depth image is re-rendered here from the scene's primitives with the depth camera's exact
-// method, every pixel a cell of its own (xuav_jax/depth.py: exact_depth_image, as
+// method, every pixel a cell of its own (xuav_jax/sim/depth.py: exact_depth_image, as
 // xuav_jax/explain/visual.py's Renderer), so a grid cell's minimum over its pixels is its
 // feature, and flood-filled as visual.py does (seed_pixel, flood_fill, visual_rgb);
 // tests/test_report_browser.py checks the image, the cell minima and the masks against Python.

@@ -3,7 +3,7 @@
 ``python -m xuav_jax.release seeds --preset cpu --seeds 0-7`` (:func:`run_seeds`) trains the
 seeds of a preset in one program (:func:`xuav_jax.sac.loop.run_training` with several seeds:
 one loop, one run folder, one checkpoint, one selection rule per seed), then flies each seed's
-chosen policy on the rows of Table I (:data:`xuav_jax.evaluation.TABLE_ROWS`: the committed
+chosen policy on the rows of Table I (:data:`xuav_jax.scenes.splits.TABLE_ROWS`: the committed
 suburban and urban scenes and the unseen layouts 1-3 of each), 100 episodes per row with the
 episodes of ``python -m xuav_jax.eval`` (seed 0).  Nothing here picks a seed or a recipe: the
 table reports every seed.  Writes ``<out>.json`` (a list ``seeds`` of ``{"seed", "rows":
@@ -21,7 +21,7 @@ import statistics
 import time
 from pathlib import Path
 
-from xuav_jax.evaluation import PAPER, TABLE_ROWS
+from xuav_jax.scenes.splits import PAPER, TABLE_ROWS
 
 FORMAT = "xuav_jax.recipe/1"
 
@@ -103,11 +103,10 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
     """Train ``seeds`` of ``config`` in one program in ``run_dir``, score the Table I ``rows``, write ``out``.*."""
     import jax
 
-    from xuav_jax.env import EnvConfig, make_env
     from xuav_jax.sac.checkpoint import atomic_write_bytes, load_policy_params
-    from xuav_jax.sac.loop import run_training
+    from xuav_jax.sac.loop import make_environments, run_training
     from xuav_jax.sac.selection import success_rates
-    from xuav_jax.train import make_environments
+    from xuav_jax.sim.env import EnvConfig, make_env
 
     device = jax.devices()[0]
     t0 = time.perf_counter()

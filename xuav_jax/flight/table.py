@@ -5,7 +5,7 @@ action); episode ``k`` uses the ``k``-th reset key of ``seed``, so the same seed
 goals, flights and table, and "episode 2" means the same flight everywhere.  It writes, under
 ``out_dir``: ``table.json`` (counts, success rate, settings, timing), ``topview.png``
 (obstacle footprints, start, goals and every trajectory by outcome: Fig. 4) and
-``episodes.npz`` (:mod:`xuav_jax.recording`, what explanations and reports read).
+``episodes.npz`` (:mod:`xuav_jax.flight.recording`, what explanations and reports read).
 """
 
 from __future__ import annotations
@@ -15,17 +15,11 @@ import json
 import time
 from pathlib import Path
 
-from xuav_jax import policy as policies
-from xuav_jax import recording
-from xuav_jax.env import OUTCOMES, EnvConfig, make_env
-from xuav_jax.rollout import outcome_counts, run_episodes
+from xuav_jax.flight import policy as policies
+from xuav_jax.flight import recording
+from xuav_jax.sim.env import OUTCOMES, EnvConfig, make_env
+from xuav_jax.sim.rollout import outcome_counts, run_episodes
 
-UNSEEN_LAYOUTS = (1, 2, 3)
-"""the generated layouts every table reports: never trained on, never used to choose a policy"""
-TABLE_ROWS = tuple((scene, seed) for scene in ("suburban", "urban") for seed in (None, *UNSEEN_LAYOUTS))
-"""Table I's rows: (scene kind, layout seed; None = the committed scene)"""
-PAPER = {"suburban": 0.95, "urban": 0.97}
-"""the paper's success rates (Table I): suburban, its training scene, and urban, unseen"""
 TABLE_COLUMNS = ("Success", "Fail: Obstacle", "Fail: Time-limit", "Fail: Out of bounds")
 _OUTCOME_OF_COLUMN = ("success", "crash", "time_limit", "out_of_bounds")
 MAX_EPISODES_PER_BATCH = 4096
@@ -128,7 +122,7 @@ def plot_topview(model, rec: dict, path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from xuav_jax.topview import draw_obstacles
+    from xuav_jax.report.topview import draw_obstacles
 
     colours = {"success": "#1565c0", "crash": "#d32f2f", "time_limit": "#ff8f00", "out_of_bounds": "#6a1b9a"}
     fig, ax = plt.subplots(figsize=(8, 8))

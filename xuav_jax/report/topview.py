@@ -8,8 +8,8 @@ matplotlib.use("Agg")
 import matplotlib.patches as mpatches  # noqa: E402
 import numpy as np  # noqa: E402
 
-from xuav_jax import depth  # noqa: E402
 from xuav_jax.scenes.layout import FLIGHT_ALTITUDE, WORKSPACE_HALF  # noqa: E402
+from xuav_jax.sim import depth  # noqa: E402
 
 
 def draw_obstacles(ax, model, altitude: float = FLIGHT_ALTITUDE) -> None:

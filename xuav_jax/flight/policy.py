@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from xuav_jax import features
 from xuav_jax.scenes.loading import assets
+from xuav_jax.sim import features
 
 POLICIES = ("sac", "straight")
 
@@ -35,7 +35,7 @@ def load(policy: str = "sac", checkpoint: str | None = None):
     """``(policy_fn, description)`` for ``policy`` ``sac`` (``checkpoint``, default the shipped
     policy) or ``straight``; ``CheckpointError`` for a missing or unusable file."""
     if policy == "straight":
-        from xuav_jax.baselines import straight_policy
+        from xuav_jax.flight.baselines import straight_policy
 
         return straight_policy, {"policy": "straight"}
     from xuav_jax.sac import CheckpointError, load_policy

@@ -19,7 +19,7 @@ TRANSITION_KEYS = ("truncation", "outcome")
 
 
 REPLAY_KEYS = ("episode_start",)
-"""info entries only a wrapper that replays the first state needs (:meth:`xuav_jax.env.NavEnv.replayed_start`):
+"""info entries only a wrapper that replays the first state needs (:meth:`xuav_jax.sim.env.NavEnv.replayed_start`):
 :class:`AutoReset` drops them, so its states are as they were before those entries existed"""
 
 

@@ -23,9 +23,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from xuav_jax import depth
 from xuav_jax.scenes.layout import FLIGHT_ALTITUDE, GOAL_CLEARANCE, WORKSPACE_HALF
 from xuav_jax.scenes.loading import SceneError
+from xuav_jax.sim import depth
 
 
 @dataclasses.dataclass(frozen=True)

@@ -82,9 +82,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from xuav_jax import features
 from xuav_jax._quiet import mujoco
 from xuav_jax.scenes.layout import FLIGHT_ALTITUDE
+from xuav_jax.sim import features
 
 BOX, CAPSULE, SPHERE = "box", "capsule", "sphere"
 METHODS = ("exact", "rays")
@@ -539,7 +539,7 @@ def depth_grid(depth_image: jax.Array, cfg: CameraConfig) -> jax.Array:
     """The 25 depth features (paper III-A) from a planar depth image (rows, cols).
 
     Closest depth per cell of the 5x5 grid, encoded as ``(range - depth) / range`` (0 =
-    vacant), row-major with row 1 at the top; see :mod:`xuav_jax.features`.  Any image whose
+    vacant), row-major with row 1 at the top; see :mod:`xuav_jax.sim.features`.  Any image whose
     shape the grid divides works (rays, or the exact camera's pixels).
     """
     rows, cols = depth_image.shape

@@ -16,7 +16,7 @@ sigma^2).  The wind acts as a horizontal force through quadratic drag on the air
 motors, which do not know about it: the velocity controller only sees the drift it causes.
 
 **Depth noise** (:class:`DepthNoiseConfig`).  The camera's image is the exact closest depth of
-``noise_rows_per_cell x noise_cols_per_cell`` pixels per grid cell (:func:`xuav_jax.depth.exact_depth_image`);
+``noise_rows_per_cell x noise_cols_per_cell`` pixels per grid cell (:func:`xuav_jax.sim.depth.exact_depth_image`);
 each pixel gets range noise growing with the square of its depth (ZED 2-like: sigma = k d^2,
 k = 0.0033 / m gives 3 cm at 3 m, 0.75 m at 15 m), drops out (reads no depth) with
 probability ``dropout``, and reads vacant beyond ``max_range``; the grid cell takes the

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from xuav_jax import features
+from xuav_jax.sim import features
 
 ALIGN_TOLERANCE = 0.01  # |relative yaw| / pi below which the baseline flies (1.8 deg)
 YAW_GAIN = 4.0  # yaw-rate action per unit of normalised relative yaw

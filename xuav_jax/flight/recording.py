@@ -17,20 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
-from xuav_jax import features
+from xuav_jax.errors import UserError
+from xuav_jax.sim import features
 
 PER_STEP = ("xy", "yaw", "obs", "action")
 PER_EPISODE = ("goal", "outcome", "length")
 
 
-class RecordingError(ValueError):
+class RecordingError(UserError):
     """A recording that cannot be read or does not fit (one-line message)."""
 
 
 def write(path, rec: dict, **meta) -> None:
-    """Write the arrays of :func:`xuav_jax.rollout.run_episodes` (``record=True``) plus ``meta`` atomically."""
-    from xuav_jax.env import OUTCOMES
+    """Write the arrays of :func:`xuav_jax.sim.rollout.run_episodes` (``record=True``) plus ``meta`` atomically."""
     from xuav_jax.sac.checkpoint import atomic_write_bytes
+    from xuav_jax.sim.env import OUTCOMES
 
     buf = io.BytesIO()
     np.savez_compressed(
@@ -83,7 +84,7 @@ def _check_values(path: Path, rec: dict) -> None:
     if "outcome_names" in rec:
         names = [str(n) for n in np.atleast_1d(rec["outcome_names"])]
     else:
-        from xuav_jax.env import OUTCOMES
+        from xuav_jax.sim.env import OUTCOMES
 
         names = list(OUTCOMES)
     bad = np.flatnonzero((rec["outcome"] < 0) | (rec["outcome"] >= len(names)))

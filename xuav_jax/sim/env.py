@@ -2,9 +2,9 @@
 
 A UAV at 20 m altitude starts at a workspace centre with a random heading and must reach a
 goal 120 m away at a random bearing (paper V-A).  The MJX model holds the UAV alone
-(:mod:`xuav_jax.dynamics`); the scene's obstacles are static and live in
-:class:`xuav_jax.depth.SceneTables`, which the depth camera and the obstacle distance read.
-Resets are table look-ups (:mod:`xuav_jax.starts`).
+(:mod:`xuav_jax.sim.dynamics`); the scene's obstacles are static and live in
+:class:`xuav_jax.sim.depth.SceneTables`, which the depth camera and the obstacle distance read.
+Resets are table look-ups (:mod:`xuav_jax.sim.starts`).
 
 Actions, both in [-1, 1] (paper III-A):
   * ``a[0]`` planar velocity command: ``v_cmd = (a[0] + 1) / 2 * V_MAX`` in [0, 8] m/s
@@ -16,7 +16,7 @@ Control runs at 10 Hz (the paper's camera rate) with ``substeps`` MJX physics st
 Episodes end on goal reached (within ``goal_radius``), crash (closer than ``d_crash`` to any
 obstacle surface), leaving the workspace (``|x|`` or ``|y|`` > 150 m from its centre) or the
 time limit; ``info['outcome']`` records which (see :data:`OUTCOMES`).  ``step`` does not
-reset: training wraps the env in :class:`xuav_jax.wrappers.AutoReset`, and other trainers
+reset: training wraps the env in :class:`xuav_jax.sim.wrappers.AutoReset`, and other trainers
 (Brax's) in their own wrappers.  Brax's ``AutoResetWrapper`` starts the next episode by
 putting back only the first state's physics and observation; ``step`` then puts back the
 episode's own info from ``info['episode_start']`` (see :meth:`NavEnv.replayed_start`).
@@ -35,16 +35,15 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env, State
 
-from xuav_jax import depth, disturbances, dynamics, features, reward, starts, tree
+from xuav_jax import tree
 from xuav_jax._quiet import mjx
 from xuav_jax.scenes.layout import FLIGHT_ALTITUDE, SCENE_KINDS, WORKSPACE_HALF
 from xuav_jax.scenes.loading import SceneError, load_model, load_tiled_model
+from xuav_jax.scenes.splits import TRAINING_LAYOUT_SEED
+from xuav_jax.sim import depth, disturbances, dynamics, features, reward, starts
 
 OUTCOMES = ("running", "success", "crash", "out_of_bounds", "time_limit")
 RUNNING, SUCCESS, CRASH, OUT_OF_BOUNDS, TIME_LIMIT = range(5)
-EXTRA_LAYOUT_SEED = 1000
-"""generated layouts for training on several (``layouts > 1``) use seeds 1000, 1001, ...,
-clear of the low seeds the evaluation reports as unseen and the validation layouts"""
 EPISODE_START = "episode_start"
 """info entry :meth:`NavEnv.reset` adds: the per-episode info (goal, origin, d_prev, wind) it
 drew, which a state replayed by Brax's ``AutoResetWrapper`` starts from again"""
@@ -114,7 +113,7 @@ def relative_yaw(xy, yaw, goal):
 
 
 class NavEnv(Env):
-    """UAV point-to-goal navigation with a 29-feature observation (see :mod:`xuav_jax.features`)."""
+    """UAV point-to-goal navigation with a 29-feature observation (see :mod:`xuav_jax.sim.features`)."""
 
     def __init__(self, model, config: EnvConfig = EnvConfig(), scene_name: str = "scene", centres=None):
         tree.validate(config)
@@ -175,7 +174,7 @@ class NavEnv(Env):
     # ------------------------------------------------------------------ pieces
     def depth_features(self, xy: jax.Array, yaw: jax.Array, key: jax.Array | None = None):
         """(25,) depth features at a pose, and the culling overflow flag; with depth noise
-        (``key`` draws it), the grid of a noisy exact image (:mod:`xuav_jax.disturbances`)."""
+        (``key`` draws it), the grid of a noisy exact image (:mod:`xuav_jax.sim.disturbances`)."""
         cam, noise = self.config.camera, self.config.depth_noise
         if noise.enabled and key is not None:
             rows, cols = features.GRID_ROWS * noise.noise_rows_per_cell, features.GRID_COLS * noise.noise_cols_per_cell
@@ -188,7 +187,7 @@ class NavEnv(Env):
         return depth.grid_features(self.tables, xy, yaw, cam)
 
     def observation(self, depth_feats, xy, yaw, qvel, goal) -> jax.Array:
-        """The 29 features in :data:`xuav_jax.features.FEATURE_NAMES` order."""
+        """The 29 features in :data:`xuav_jax.sim.features.FEATURE_NAMES` order."""
         state = jnp.stack([
             jnp.linalg.norm(goal - xy) / self.config.goal_distance,
             relative_yaw(xy, yaw, goal) / jnp.pi,
@@ -201,7 +200,7 @@ class NavEnv(Env):
     def reset(self, rng: jax.Array) -> State:
         """A new episode: at rest at a workspace centre (a random layout's when tiled), a random
         tabulated heading, a random table goal 120 m away; with ``random_start_prob`` or
-        ``near_goal_start_prob`` (:class:`xuav_jax.starts.StartConfig`) sometimes elsewhere."""
+        ``near_goal_start_prob`` (:class:`xuav_jax.sim.starts.StartConfig`) sometimes elsewhere."""
         t, cfg = self.starts, self.config.starts
         if t.centres.shape[0] == 1:  # one workspace: the key stream of a plain scene
             rng, k_goal, k_head = jax.random.split(rng, 3)
@@ -356,7 +355,7 @@ def make_env(config: EnvConfig | str = "suburban", scene_seed: int | None = None
     if config.layouts < 1:
         raise SceneError(f"layouts must be >= 1, got {config.layouts}")
     if seeds is None and config.layouts > 1:
-        seeds = [config.scene_seed or 0] + [EXTRA_LAYOUT_SEED + i for i in range(config.layouts - 1)]
+        seeds = [config.scene_seed or 0] + [TRAINING_LAYOUT_SEED + i for i in range(config.layouts - 1)]
     if seeds is not None:
         if path is not None:
             raise SceneError("several layouts need a scene kind, not an MJCF file")

@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xuav_jax.env import OUTCOMES, SUCCESS
 from xuav_jax.parallel import AXIS, REPLICATED, SPLIT, DataParallel, device_mesh
+from xuav_jax.sim.env import OUTCOMES, SUCCESS
 
 TIME_MAJOR = jax.sharding.PartitionSpec(None, AXIS)  # (steps, episodes, ...) split on the episodes
 
@@ -54,7 +54,7 @@ def run_episodes(env, policy: Callable, num_episodes: int, seed: int = 0, *, key
     ``policy(obs (N, 29)) -> actions (N, 2)``, or ``policy(params, obs)`` when ``params`` is
     given (so new parameters do not recompile).  Episode ``k`` uses the reset key
     ``split(key or PRNGKey(seed), num_episodes)[k]`` (or ``keys[k]``, one key per episode).  Returns per-episode ``outcome`` (index
-    into :data:`xuav_jax.env.OUTCOMES`), ``length``, ``return``, ``goal`` (N, 2) and, with
+    into :data:`xuav_jax.sim.env.OUTCOMES`), ``length``, ``return``, ``goal`` (N, 2) and, with
     ``record``, per-step ``obs`` (T, N, 29), ``action`` (T, N, 2), ``xy`` (T + 1, N, 2) and
     ``yaw`` (T + 1, N); steps after an episode's end are padding (see ``length``).
     ``devices``: split the episodes over this many local devices (``None``: all); a count that
