@@ -3,7 +3,7 @@
 ``python -m experiments.window_ablation [--sizes 1,3,5,10,20] [--method shapley --reference mean]``
 takes the trust suite's explained actions (windows with a distinguishable action by the
 paper's 5-step classes, Fig. 2, from the recordings of both scenes; see
-:mod:`experiments.explanation_trust`) and explains each one with an attribution averaged
+:mod:`xuav_jax.explain.trust`) and explains each one with an attribution averaged
 over W steps from the same start, for each W, measuring:
 
 * faithfulness: the trust suite's deletion bar at k = 3 (the top 3 against 3 random
@@ -60,7 +60,7 @@ def build_parser():
 def resized(base, recs: dict, size: int, shift: int = 0):
     """``base`` (the suite's windows) with each window's observations W = ``size`` steps from its
     start (+ ``shift``); windows that would run past their episode are dropped (with their actions)."""
-    from experiments.explanation_trust import Windows
+    from xuav_jax.explain.trust import Windows
 
     keep = [b for b in range(len(base.obs))
             if base.start[b] + shift + size <= int(recs[str(base.scene[b])]["length"][base.episode[b]])]
@@ -76,7 +76,7 @@ def resized(base, recs: dict, size: int, shift: int = 0):
 def run(args) -> int:
     import jax
 
-    import experiments.explanation_trust as T
+    import xuav_jax.explain.trust as T
     from xuav_jax.explain.attribution import make_batched_attribution
     from xuav_jax.flight.policy import load as load_policy
     from xuav_jax.sac import load_policy_params, policy_apply

@@ -346,7 +346,7 @@ EXPERIMENTS = [
     ("experiments.straight_baseline", ["--bogus"], "unrecognized arguments"),
     ("experiments.bench_env", ["--envs", "0"], "env counts must be positive integers"),
     ("experiments.select_policy", ["--candidates", "/nonexistent.msgpack"], "no such policy file"),
-    ("experiments.explanation_trust", ["--method", "lime"], "unknown method"),
+    ("xuav_jax.explain.trust", ["--method", "lime"], "unknown method"),
     ("xuav_jax.release", ["seeds", "--seeds", ""], "--seeds must be distinct integers"),
     ("xuav_jax.release", ["seeds", "--seeds", "0,0"], "--seeds must be distinct integers"),
     ("xuav_jax.release", ["seeds", "--seeds", "0-99999999999"], "--seeds must be distinct integers"),

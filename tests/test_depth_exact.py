@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from reference import surface_distance
 
-from experiments.depth_fidelity import DenseReference, feature_depths, witness
 from xuav_jax._quiet import mujoco
 from xuav_jax.scenes.layout import Layout, Primitive
 from xuav_jax.scenes.mjcf import layout_to_xml
 from xuav_jax.sim import depth
+from xuav_jax.sim.depth_reference import DenseReference, feature_depths, witness
 
-pytestmark = pytest.mark.slow  # imports the dense reference of experiments/depth_fidelity
+
 
 EXACT = depth.CameraConfig()
 RAYS = dataclasses.replace(EXACT, method="rays")

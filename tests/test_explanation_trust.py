@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import explanation_trust as T
+from xuav_jax.explain import trust as T
 from xuav_jax.explain.attribution import METHODS, make_batched_attribution
 from xuav_jax.sim import features
 
@@ -102,7 +102,7 @@ def recording(small_recording):
 
 
 def _suite(*args):
-    return subprocess.run([sys.executable, "-m", "experiments.explanation_trust", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "xuav_jax.explain.trust", *args], capture_output=True,
                           text=True, cwd=ROOT)
 
 

@@ -156,7 +156,7 @@ def build_parser() -> cli.OneLineParser:
     t.add_argument("--checkpoint", default=None, help="policy (default: the shipped one; its card records the rows)")
     t.add_argument("--episodes", type=cli.episodes, default=100, help="episodes per row")
     t.add_argument("--seed", type=cli.seed, default=0, help="goal/heading seed")
-    t.add_argument("--out", default="experiments/results", help="folder for table.json, table.md and the top views")
+    t.add_argument("--out", default="results", help="folder for table.json, table.md and the top views")
     t.add_argument("--tag", default="", help="file names table_<tag>.*; another policy's table")
     t.add_argument("--no-straight", action="store_true", help="skip the fly-straight baseline rows")
     r = sub.add_parser("seeds", help="a recipe as a distribution: train seeds in one program, every Table I row for each")
@@ -168,7 +168,7 @@ def build_parser() -> cli.OneLineParser:
     r.add_argument("--name", default=None, help="run folder name under --runs-dir (default seeds-<preset>); a folder "
                                                 "holding a checkpoint of the same recipe and seeds is resumed")
     r.add_argument("--runs-dir", default="runs", help="folder holding the run folders (default: runs)")
-    r.add_argument("--out", default=None, help="output stem (default experiments/results/seeds_<preset>_recipe)")
+    r.add_argument("--out", default=None, help="output stem (default results/seeds_<preset>_recipe)")
     cli.add_set_argument(r, scope="train")
     return p
 
@@ -201,7 +201,7 @@ def run_seeds(args) -> int:
     if not name or name in (".", "..") or "/" in name or name.startswith("."):
         raise cli.UsageError(f"--name {name!r} must be a plain folder name inside --runs-dir (no '/', not starting with '.')")
     run_dir = Path(args.runs_dir) / name
-    out = Path(args.out or Path("experiments/results") / f"seeds_{args.preset}_recipe")
+    out = Path(args.out or Path("results") / f"seeds_{args.preset}_recipe")
     from xuav_jax.sim.features import NUM_ACTIONS, NUM_FEATURES
 
     check_replay_fits(config.train.replay_capacity, len(args.seeds), NUM_FEATURES, NUM_ACTIONS)

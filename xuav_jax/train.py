@@ -33,7 +33,7 @@ PROCESS_START = time.perf_counter()
 ENVS = (*SCENE_KINDS, "toy")
 RATE = {"cpu": 1150.0}
 """env-steps/s of a preset's training on its machine, evaluations included, for the estimate
-printed up front (2-core CPU: 720k env steps in 623 s, experiments/results/train_cpu_720k.json)"""
+printed up front (2-core CPU: 720k env steps in 623 s, results/train_cpu_720k.json)"""
 RESUMABLE_CHANGES = ("train.time_budget_s", "train.checkpoint_every_s")
 """what a resume may change: neither changes the policy the run ends with"""
 REPLACED = {

@@ -152,7 +152,7 @@ METHODS = {m.name: m for m in (
 )}
 REFERENCES = ("mean", "vacant")
 
-# Chosen by the numbers of experiments/explanation_trust.py (experiments/results/explanation_trust.md):
+# Chosen by the numbers of xuav_jax/explain/trust.py (results/explanation_trust.md):
 # the most bars passed, then the nearest to the rest.  ``--method gradient`` is the paper's.
 DEFAULT_METHOD = "occlusion"
 DEFAULT_REFERENCE = "mean"

@@ -1,6 +1,6 @@
 """Can the explanations be trusted?  Every attribution method against the same tests.
 
-``python -m experiments.explanation_trust`` reads the evaluation recordings of both scenes
+``python -m xuav_jax.explain.trust`` reads the evaluation recordings of both scenes
 (``runs/eval/<scene>/episodes.npz``; re-made with ``python -m xuav_jax.eval``'s defaults when
 missing or flown by other weights), takes up to ``--windows-per-scene`` non-overlapping
 windows of 5 steps with a distinguishable action (Fig. 2) from each, and for every method of
@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = Path("results")  # the project's record (the README cites it); relative to where it runs
 SCENES = ("suburban", "urban")
 WINDOW = 5
 K_BAR = 3
@@ -682,7 +682,7 @@ def build_parser() -> argparse.ArgumentParser:
             return v
         return parse
 
-    p = OneLineParser(prog="python -m experiments.explanation_trust", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m xuav_jax.explain.trust", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES, help="scenes whose recordings are used")
     p.add_argument("--recordings", nargs="+", default=None, metavar="NPZ",
                    help="episodes.npz per scene, in --scenes order (default runs/eval/<scene>/episodes.npz)")
@@ -811,7 +811,7 @@ def _run(args, argv) -> int:
     chosen = choose_default(results)
     code_default = DEFAULT_METHOD if not METHODS[DEFAULT_METHOD].uses_reference else f"{DEFAULT_METHOD}@{DEFAULT_REFERENCE}"
     report = {
-        "command": "python -m experiments.explanation_trust " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python -m xuav_jax.explain.trust " + " ".join(argv if argv is not None else sys.argv[1:]),
         "device": f"{jax.devices()[0].platform} ({platform.processor() or platform.machine()}, "
                   f"{__import__('os').cpu_count()} cores)",
         "policy": desc, "scenes": list(recs), "window": WINDOW, "windows": int(len(w.obs)),
