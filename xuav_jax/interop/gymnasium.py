@@ -1,0 +1,297 @@
+"""The navigation env for Gymnasium 1.x: one UAV (``gymnasium.Env``) or many (``gymnasium.vector.VectorEnv``).
+
+Both faces hold a :class:`xuav_jax.sim.env.NavEnv` (``make_env(...)``, or one passed in) and
+call its jitted ``reset``/``step``; observations, rewards and flags come back as numpy.
+:class:`UavNavVectorEnv` steps all its UAVs with one jitted, vmapped program per step.
+
+Spaces (the same for one UAV; the vector env batches them):
+
+* observation ``Box((29,), float32)``: the features of
+  :data:`xuav_jax.sim.features.FEATURE_NAMES`, in that order: ``Depth_11 .. Depth_55`` in
+  [0, 1] (``(20 m - closest depth) / 20 m`` per cell of the 5 x 5 grid, 0 = nothing within
+  20 m), ``2D Distance`` (to the goal / 120 m, >= 0), ``Relative Yaw`` (theta / pi in [-1, 1],
+  positive = goal to the right), ``Velocity`` (planar speed / 8 m/s, >= 0), ``Yaw Rate``
+  (omega / 80 deg/s, positive = turning right).  Distance, velocity and yaw rate have no
+  finite bound the physics guarantees (wind can push the speed past the controller's 8 m/s),
+  so their Box bounds are infinite: ``check_env`` warns about that, and the warning is true.
+* action ``Box((2,), float32)`` in [-1, 1]^2: ``v_cmd = (a[0] + 1) / 2 * 8 m/s`` along the
+  heading, ``omega_cmd = a[1] * 80 deg/s`` (positive = right); see :mod:`xuav_jax.sim.env`.
+
+Episodes end as the env's do (:data:`xuav_jax.sim.env.OUTCOMES`): ``terminated`` on goal
+reached, crash or out of bounds, ``truncated`` on the time limit (``max_steps``, 500 steps
+= 50 s by default).  ``info["outcome"]`` names how (``"running"`` until the end) and
+``info["step"]`` counts the episode's steps.  Rewards are the paper's eqs. (1)-(5).
+
+Seeds reproduce the rollout engine's episodes (:func:`xuav_jax.sim.rollout.run_episodes`):
+
+* ``UavNavVectorEnv(num_envs=N).reset(seed=s)``: sub-env ``k`` starts episode ``k`` of
+  ``python -m xuav_jax.eval --seed s`` (reset key ``split(PRNGKey(s), N)[k]``); jax's split is
+  counter-based, so that is episode ``k`` whatever ``--episodes`` (>= N) the eval flew.
+* ``UavNavEnv().reset(seed=s, options={"episode": k})``: episode ``k`` of the same eval
+  (``k`` = 0 without options).  ``UavNavVectorEnv.reset(seed=[s_0, s_1, ...])``: sub-env ``k``
+  as ``UavNavEnv().reset(seed=s_k)``, so the vector env equals Gymnasium's own
+  ``SyncVectorEnv`` over :class:`UavNavEnv` given the same list.
+* A reset without a seed, and every autoreset, starts the next episode from the key the
+  last one left in ``info['rng']``, as training's :class:`xuav_jax.sim.wrappers.AutoReset`
+  does: a new goal and heading, the same sequence for the same first seed.
+
+Autoreset (vector env): Gymnasium 1.x's default ``NEXT_STEP``
+(``metadata["autoreset_mode"]``): the step after the one that ended a sub-env's episode
+resets that sub-env, ignores its action, and returns the new episode's first observation
+with reward 0 and ``terminated``/``truncated`` False; the ending step itself returned the
+episode's true last observation.  ``reset(options={"reset_mask": mask})`` resets only the
+sub-envs where the bool ``mask`` (N,) is True.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from xuav_jax.errors import UserError
+from xuav_jax.sim import features
+from xuav_jax.sim.env import OUTCOMES, TIME_LIMIT, NavEnv, make_env
+
+MAX_SEED = 2**32 - 1
+"""seeds are ``jax.random.PRNGKey`` seeds, as every command's ``--seed``: 0 .. 2**32 - 1"""
+_OUTCOME_NAMES = np.array(OUTCOMES)
+
+
+class GymnasiumError(UserError, ValueError):
+    """A bad seed, option, action or environment count given to the Gymnasium envs."""
+
+
+class ResetNeeded(GymnasiumError, gymnasium.error.ResetNeeded):
+    """``step`` before the first ``reset``, or on an episode that has ended."""
+
+
+def observation_space() -> spaces.Box:
+    """One UAV's observation space: 29 float32 features (bounds in the module docstring)."""
+    low = np.zeros(features.NUM_FEATURES, np.float32)
+    high = np.full(features.NUM_FEATURES, np.inf, np.float32)
+    high[: features.NUM_DEPTH] = 1.0
+    low[features.IDX_RELATIVE_YAW], high[features.IDX_RELATIVE_YAW] = -1.0, 1.0
+    low[features.IDX_YAW_RATE] = -np.inf
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+def action_space() -> spaces.Box:
+    """One UAV's action space: ``[velocity, yaw rate]`` commands in [-1, 1], float32."""
+    return spaces.Box(-1.0, 1.0, (features.NUM_ACTIONS,), dtype=np.float32)
+
+
+def _seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) <= MAX_SEED:
+        raise GymnasiumError(f"a seed must be an integer in [0, {MAX_SEED}], got {seed!r}")
+    return int(seed)
+
+
+def episode_keys(seed: int, num_episodes: int) -> jax.Array:
+    """The reset keys of episodes ``0 .. num_episodes - 1`` of ``seed``: ``split(PRNGKey(seed), n)``,
+    what :func:`xuav_jax.sim.rollout.run_episodes` and ``python -m xuav_jax.eval --seed`` use."""
+    return jax.random.split(jax.random.PRNGKey(_seed(seed)), int(num_episodes))
+
+
+def _nav_env(env, overrides: dict) -> NavEnv:
+    if isinstance(env, NavEnv):
+        if overrides:
+            raise GymnasiumError(f"settings ({', '.join(sorted(overrides))}) go to make_env, not to an env already made")
+        return env
+    return make_env(env, **overrides)
+
+
+def _where(mask, a, b):
+    """Pytree ``a`` where ``mask`` (leading axes) is True, else ``b``."""
+    def pick(x, y):
+        return jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim)), x, y)
+    return jax.tree_util.tree_map(pick, a, b)
+
+
+@functools.lru_cache(maxsize=8)
+def _single_programs(env: NavEnv):
+    """jit(reset(key)) and jit(step(state, action)) of one UAV."""
+    return jax.jit(env.reset), jax.jit(env.step)
+
+
+@functools.lru_cache(maxsize=8)
+def _vector_programs(env: NavEnv):
+    """The vector env's jitted programs: reset all (keys (N,)), reset where a mask is True, and
+    one step of all where the sub-envs flagged ``restart`` start a new episode instead."""
+    reset, step = jax.vmap(env.reset), jax.vmap(env.step)
+
+    def step_or_restart(state, actions, restart):
+        return _where(restart, reset(state.info["rng"]), step(state, actions))
+
+    def reset_where(state, keys, mask):
+        return _where(mask, reset(keys), state)
+
+    return jax.jit(reset), jax.jit(step_or_restart), jax.jit(reset_where)
+
+
+def _actions(actions, shape: tuple) -> np.ndarray:
+    try:
+        a = np.asarray(actions, np.float32)
+    except (TypeError, ValueError):
+        raise GymnasiumError(f"actions must be numbers of shape {shape}, got {type(actions).__name__}") from None
+    if a.shape != shape:
+        raise GymnasiumError(f"actions must have shape {shape}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise GymnasiumError("actions must be finite (in [-1, 1]), got NaN or infinity")
+    return a
+
+
+def _readout(state):
+    """``(obs, reward, terminated, truncated, outcome index, step)`` of a state, as numpy."""
+    obs, reward, done, outcome, step = jax.device_get(
+        (state.obs, state.reward, state.done, state.info["outcome"], state.info["step_count"]))
+    ended = np.asarray(done) > 0
+    truncated = ended & (np.asarray(outcome) == TIME_LIMIT)
+    return np.array(obs, np.float32), np.asarray(reward), ended & ~truncated, truncated, np.asarray(outcome), np.asarray(step)
+
+
+class UavNavEnv(gymnasium.Env):
+    """One UAV of :class:`xuav_jax.sim.env.NavEnv` as a ``gymnasium.Env`` (numpy in and out).
+
+    ``env``: a scene kind (``"suburban"``, ``"urban"``), an :class:`xuav_jax.sim.env.EnvConfig`
+    or a built ``NavEnv`` (shares its tables and compiled programs); ``overrides`` go to
+    :func:`xuav_jax.sim.env.make_env` (e.g. ``max_steps=300``).  Seeds and episodes: the
+    module docstring.  Stepping after ``terminated`` or ``truncated`` raises :class:`ResetNeeded`.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, env: NavEnv | str = "suburban", **overrides):
+        self.nav = _nav_env(env, overrides)
+        self.observation_space = observation_space()
+        self.action_space = action_space()
+        self._reset_fn, self._step_fn = _single_programs(self.nav)
+        self._state = None
+        self._ended = True
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """A new episode: of ``seed`` (episode ``options["episode"]``, default 0), else the next
+        one after the last (or of a seed drawn from ``np_random`` on the first reset)."""
+        options = dict(options or {})
+        episode = options.pop("episode", None)
+        if options:
+            raise GymnasiumError(f"unknown reset option(s) {', '.join(map(repr, options))}; valid: 'episode'")
+        if episode is not None and (isinstance(episode, bool) or not isinstance(episode, (int, np.integer)) or episode < 0):
+            raise GymnasiumError(f"options['episode'] must be an integer >= 0, got {episode!r}")
+        if seed is not None:
+            seed = _seed(seed)
+        elif episode is not None:
+            raise GymnasiumError("options['episode'] picks an episode of a seed: pass seed= too")
+        super().reset(seed=seed)
+        if seed is None and self._state is not None:
+            key = self._state.info["rng"]  # the next episode, as AutoReset starts it
+        else:
+            if seed is None:
+                seed = int(self.np_random.integers(MAX_SEED + 1))
+            k = int(episode or 0)
+            key = episode_keys(seed, k + 1)[k]
+        self._state = self._reset_fn(key)
+        self._ended = False
+        obs, *_, outcome, step = _readout(self._state)
+        return obs, {"outcome": str(_OUTCOME_NAMES[outcome]), "step": int(step)}
+
+    def step(self, action):
+        """One 10 Hz control step: ``(obs (29,), reward, terminated, truncated, info)``."""
+        if self._ended:
+            raise ResetNeeded("call reset() first: " + ("no episode has started" if self._state is None
+                                                       else "the episode has ended"))
+        self._state = self._step_fn(self._state, _actions(action, (features.NUM_ACTIONS,)))
+        obs, reward, terminated, truncated, outcome, step = _readout(self._state)
+        self._ended = bool(terminated or truncated)
+        return (obs, float(reward), bool(terminated), bool(truncated),
+                {"outcome": str(_OUTCOME_NAMES[outcome]), "step": int(step)})
+
+
+class UavNavVectorEnv(VectorEnv):
+    """``num_envs`` UAVs of one :class:`xuav_jax.sim.env.NavEnv` as a ``gymnasium.vector.VectorEnv``.
+
+    Each ``step`` is one jitted, vmapped program over all sub-envs (numpy in and out);
+    autoreset is ``NEXT_STEP`` (module docstring).  ``env`` and ``overrides`` as
+    :class:`UavNavEnv`.  ``info["outcome"]`` (N,) names each sub-env's outcome (``"running"``
+    until its episode ends), ``info["step"]`` (N,) its episode's step count; each key has its
+    ``_key`` mask (all True), Gymnasium's vector info convention.
+    """
+
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, env: NavEnv | str = "suburban", **overrides):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise GymnasiumError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        self.nav = _nav_env(env, overrides)
+        self.single_observation_space = observation_space()
+        self.single_action_space = action_space()
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._reset_fn, self._step_fn, self._reset_where_fn = _vector_programs(self.nav)
+        self._state = None
+        self._autoreset = np.zeros(self.num_envs, np.bool_)
+
+    def _keys(self, seed) -> jax.Array:
+        """One reset key per sub-env for ``seed`` (module docstring)."""
+        n = self.num_envs
+        if seed is not None and not isinstance(seed, (list, tuple)):
+            return episode_keys(seed, n)
+        seeds = [None] * n if seed is None else list(seed)
+        if len(seeds) != n:
+            raise GymnasiumError(f"a list of seeds needs one per sub-env ({n}), got {len(seeds)}")
+        keys = []
+        for k, s in enumerate(seeds):
+            if s is not None:
+                keys.append(episode_keys(s, 1)[0])
+            elif self._state is not None:
+                keys.append(self._state.info["rng"][k])
+            else:
+                keys.append(episode_keys(int(self.np_random.integers(MAX_SEED + 1)), 1)[0])
+        return jnp.stack(keys)
+
+    def reset(self, *, seed: int | list | None = None, options: dict | None = None):
+        """Reset every sub-env (or those of ``options["reset_mask"]``): ``(obs (N, 29), info)``."""
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise GymnasiumError(f"unknown reset option(s) {', '.join(map(repr, options))}; valid: 'reset_mask'")
+        if seed is not None and not isinstance(seed, (list, tuple)):
+            seed = _seed(seed)
+            super().reset(seed=seed)
+        if mask is None:
+            self._state = self._reset_fn(self._keys(seed))
+            self._autoreset[:] = False
+        else:
+            mask = np.asarray(mask)
+            if mask.dtype != np.bool_ or mask.shape != (self.num_envs,) or not mask.any():
+                raise GymnasiumError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) "
+                                     f"with a True, got {mask.dtype} {mask.shape}")
+            if self._state is None:
+                raise ResetNeeded("options['reset_mask'] resets some sub-envs: reset all of them first")
+            self._state = self._reset_where_fn(self._state, self._keys(seed), mask)
+            self._autoreset &= ~mask
+        obs, *_, outcome, step = _readout(self._state)
+        return obs, self._info(outcome, step)
+
+    def step(self, actions):
+        """One 10 Hz control step of every sub-env, actions (N, 2):
+        ``(obs (N, 29), rewards (N,), terminated (N,), truncated (N,), info)``."""
+        if self._state is None:
+            raise ResetNeeded("call reset() before step()")
+        actions = _actions(actions, (self.num_envs, features.NUM_ACTIONS))
+        self._state = self._step_fn(self._state, actions, self._autoreset)
+        obs, reward, terminated, truncated, outcome, step = _readout(self._state)
+        self._autoreset = terminated | truncated
+        return obs, reward.astype(np.float64), terminated, truncated, self._info(outcome, step)
+
+    def _info(self, outcome, step) -> dict:
+        every = np.ones(self.num_envs, np.bool_)
+        return {"outcome": _OUTCOME_NAMES[outcome], "_outcome": every, "step": step.astype(np.int64), "_step": every.copy()}
