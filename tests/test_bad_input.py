@@ -99,7 +99,7 @@ def _runs(d: Path) -> None:
     make("run_other_policy", result_text=json.dumps({**result, "policy_env_steps": 1000}))
 
 
-_TARGETS = ("--out", "--glb", "--video", "--run-dir")
+_TARGETS = ("--out", "--glb", "--video", "--run-dir", "--onnx")
 
 
 def _run(module: str, argv: list[str], capsys, files: Path, tmp_path: Path, monkeypatch) -> str:
@@ -212,6 +212,14 @@ SCENES = [
 
 RELEASE = [
     ([], "the following arguments are required"),
+    (["export"], "the following arguments are required: --onnx"),
+    (["export", "--onnx", "/proc/nope/p.onnx"], "cannot write /proc/nope/p.onnx"),
+    (["export", "--onnx", "/proc/p.onnx"], "cannot write /proc/p.onnx: /proc is not writable"),
+    (["export", "--onnx", "{files}/a_file/p.onnx"], "a_file is not a folder"),
+    (["export", "--onnx", "{files}"], "it is a folder"),
+    (["export", "--onnx", "p.onnx", "--policy", "/nonexistent/p.msgpack"], "policy /nonexistent/p.msgpack does not exist"),
+    (["export", "--onnx", "p.onnx", "--policy", "{files}/not_a_policy.msgpack"], "policy card"),
+    (["export", "--onnx", "p.onnx", "--policy", "{files}/run_random_policy/policy.msgpack"], "is corrupt or not a msgpack file"),
     (["ship", "--run", "{files}/no_run"], "does not exist: ship a finished run"),
     (["table", "--checkpoint", "/nonexistent/p.msgpack"], "does not exist"),
     (["table", "--episodes", "0"], "--episodes must be an integer"),

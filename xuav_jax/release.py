@@ -3,6 +3,7 @@
     python -m xuav_jax.release ship --run runs/<name>     # the run's policy becomes the shipped one
     python -m xuav_jax.release table                      # Table I of the shipped policy, every row
     python -m xuav_jax.release seeds --preset cpu --seeds 0-7   # the recipe over seeds (xuav_jax.flight.seeds)
+    python -m xuav_jax.release export --onnx policy.onnx  # the policy as an ONNX graph (xuav_jax.interop.onnx_export)
 
 ``ship`` copies the run's exported policy to ``xuav_jax/assets/policies/suburban_sac.*`` and
 writes its card: the config tree, the preset and command that trained it, the env steps, the
@@ -170,6 +171,9 @@ def build_parser() -> cli.OneLineParser:
     r.add_argument("--runs-dir", default="runs", help="folder holding the run folders (default: runs)")
     r.add_argument("--out", default=None, help="output stem (default results/seeds_<preset>_recipe)")
     cli.add_set_argument(r, scope="train")
+    e = sub.add_parser("export", help="the deterministic policy as an ONNX graph, for runtimes without Python or JAX")
+    e.add_argument("--onnx", required=True, metavar="PATH", help="the .onnx file to write")
+    e.add_argument("--policy", default=None, metavar="PATH", help="policy .msgpack with its card (default: the shipped one)")
     return p
 
 
@@ -245,6 +249,13 @@ def _program(config: dict) -> dict:
 def run(args) -> int:
     if args.command == "seeds":
         return run_seeds(args)
+    if args.command == "export":
+        from xuav_jax.interop.onnx_export import export
+
+        done = export(args.policy, args.onnx)
+        print(f"wrote {done['onnx']} ({done['bytes']:,} bytes): the deterministic policy of {done['policy']} "
+              f"(sha256 {done['policy_sha256'][:12]}); inputs, outputs and units in its metadata and docs/interop.md")
+        return 0
     if args.command == "ship":
         card = ship(Path(args.run), args.trained_by, args.commit, preset=args.preset)
         print(f"shipped {args.run} -> {default_policy()} (final success {card['success_rates']})")
