@@ -252,7 +252,9 @@ def run(args) -> int:
     if args.command == "export":
         from xuav_jax.interop.onnx_export import export
 
-        done = export(args.policy, args.onnx)
+        out = cli.writable_file(Path(args.onnx))  # before any work: export writes it whole, or nothing
+        cli.remove_stale_temps(out)
+        done = export(args.policy, out)
         print(f"wrote {done['onnx']} ({done['bytes']:,} bytes): the deterministic policy of {done['policy']} "
               f"(sha256 {done['policy_sha256'][:12]}); inputs, outputs and units in its metadata and docs/interop.md")
         return 0

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xuav_jax.errors import UserError
 from xuav_jax.sim import features
 
 OPSET = 17
@@ -110,28 +111,30 @@ def build_model(params: dict, card: dict | None = None, source: str = "", sha256
     return model
 
 
+class OnnxExportError(UserError):
+    """A policy that cannot be exported, or no onnx package to export it with (one line)."""
+
+
 def export(policy: str | Path | None, out: str | Path) -> dict:
     """Write the ONNX graph of ``policy`` (a ``.msgpack`` with its card; default the shipped
-    one) to ``out`` atomically; returns what was written.  ``CheckpointError`` for an unusable
-    policy, ``UsageError`` for an ``out`` that cannot be written (checked before any work)."""
+    one) to ``out`` atomically (whole or not at all); returns what was written.
+    :class:`OnnxExportError` or ``CheckpointError`` for a policy that cannot be used; the
+    command (``release export``) checks ``out`` can be written before it calls this."""
     import jax
 
-    from xuav_jax import cli
     from xuav_jax.files import atomic_write_bytes
     from xuav_jax.flight.policy import default_policy, digest
     from xuav_jax.sac.checkpoint import load_policy_params
 
-    out = cli.writable_file(Path(out))
     try:
         import onnx  # noqa: F401
     except ImportError:
-        raise cli.UsageError("the ONNX export needs the onnx package: pip install 'xuav_jax[interop]'") from None
+        raise OnnxExportError("the ONNX export needs the onnx package: pip install 'xuav_jax[interop]'") from None
     path = Path(policy) if policy else default_policy()
     if not path.is_file():
-        raise cli.UsageError(f"policy {path} does not exist")
+        raise OnnxExportError(f"policy {path} does not exist")
     params, card = load_policy_params(path, features.NUM_FEATURES, features.NUM_ACTIONS)
     model = build_model(jax.device_get(params), card, source=path.name, sha256=digest(path))
     data = model.SerializeToString()
-    cli.remove_stale_temps(out)
     atomic_write_bytes(out, data)
     return {"onnx": str(out), "bytes": len(data), "policy": str(path), "policy_sha256": digest(path)}
