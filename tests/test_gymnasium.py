@@ -170,7 +170,7 @@ def test_seeds_pick_the_evaluations_episode_keys():
     np.testing.assert_array_equal(every, np.asarray(jax.random.split(jax.random.PRNGKey(SEED), 100)))
 
 
-@pytest.mark.parametrize("call, message", [
+BAD_CALLS = [
     (lambda e, v: e.reset(seed=-1), "a seed must be an integer in [0, 4294967295]"),
     (lambda e, v: e.reset(seed=2**32), "a seed must be an integer in [0, 4294967295]"),
     (lambda e, v: e.reset(seed=1.5), "a seed must be an integer"),
@@ -185,7 +185,10 @@ def test_seeds_pick_the_evaluations_episode_keys():
     (lambda e, v: (e.reset(seed=0), e.step("fast"))[-1], "actions must be numbers"),
     (lambda e, v: UavNavVectorEnv(0, e.nav), "num_envs must be an integer >= 1"),
     (lambda e, v: UavNavEnv(e.nav, max_steps=3), "go to make_env"),
-])
+]
+
+
+@pytest.mark.parametrize("call, message", BAD_CALLS, ids=[m for _, m in BAD_CALLS])
 def test_bad_calls_are_one_line_user_errors(call, message, suburban_env):
     single, vector = UavNavEnv(suburban_env), UavNavVectorEnv(NUM_ENVS, suburban_env)
     with pytest.raises(GymnasiumError) as e:
