@@ -51,9 +51,9 @@ def main(argv=None) -> int:
                         "iterations_per_call": 10, "timed_calls": args.calls, "jax": jax.__version__},
            "rows": []}
     for bs in batch_sizes:
-        cfg = tree.replace_by_name(PRESETS["cpu"], num_envs=args.num_envs, updates_per_iteration=args.updates,
-                                   iterations_per_call=10, batch_size=bs, learning_starts=0,
-                                   replay_capacity=max(4 * bs, 65536))
+        cfg = tree.replace(PRESETS["cpu"], {"train.num_envs": args.num_envs, "train.updates_per_iteration": args.updates,
+                                            "train.iterations_per_call": 10, "sac.batch_size": bs, "train.learning_starts": 0,
+                                            "train.replay_capacity": max(4 * bs, 65536)})
         tr = make_trainer(env, cfg.train, cfg.sac)
         ts = tr.init(jax.random.PRNGKey(0))
         ts, es, buf = tr.reset(ts)

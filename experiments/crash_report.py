@@ -28,11 +28,11 @@ def crashes(recording: Path, env=None) -> list[dict]:
 
     from xuav_jax.flight import recording as recordings
     from xuav_jax.sim import depth, features
-    from xuav_jax.sim.env import CRASH, make_env
+    from xuav_jax.sim.env import CRASH, EnvConfig, make_env
 
     d = recordings.read(recording)
     seed = int(d.get("scene_seed", -1))
-    env = env or make_env(str(d.get("scene", "suburban")), None if seed < 0 else seed)
+    env = env or make_env(EnvConfig(scene=str(d.get("scene", "suburban")), scene_seed=None if seed < 0 else seed))
     nearest = jax.jit(lambda p: depth.nearest_geom(env.tables, p))
     where = {int(g): (kind, a["pos"][i]) for kind, a in env.obstacles.items() for i, g in enumerate(a["geom_id"])}
     out = []

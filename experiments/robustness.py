@@ -13,6 +13,7 @@ against wind speed per scene and noise level.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -87,9 +88,10 @@ def run(args) -> int:
                     if (scene, scene_seed) not in envs:  # one build per layout; wind and noise share its tables
                         envs[(scene, scene_seed)] = make_env(EnvConfig(scene=scene, scene_seed=scene_seed))
                     k, drop = NOISE[noise]
-                    env = envs[(scene, scene_seed)].with_changes(
-                        wind=WindConfig(mean_speed=wind, gust_intensity=args.gust_ratio * wind),
-                        depth_noise=DepthNoiseConfig(range_noise=k, dropout=drop))
+                    base = envs[(scene, scene_seed)]
+                    env = base.with_config(dataclasses.replace(
+                        base.config, wind=WindConfig(mean_speed=wind, gust_intensity=args.gust_ratio * wind),
+                        depth_noise=DepthNoiseConfig(range_noise=k, dropout=drop)))
                     row = evaluate(env.config, args.episodes, 0, "sac", policy, Path("runs") / "robustness", quiet=True,
                                    plot=False, env=env)
                     done.append({"policy": policy, "wind": wind, "noise": noise, "scene": scene, "scene_seed": scene_seed,

@@ -270,7 +270,7 @@ def train(n: int, flags: list[str], sizes: dict, preset_name: str, extra: list[s
     """One training run on ``n`` devices; its rates and time to 95% from result.json and progress.csv."""
     name = f"scale_{n}"
     result_json = tmp / f"train_{n}.json"
-    cmd = [sys.executable, "-m", "xuav_jax.train", "--env", "suburban", "--preset", preset_name, "--devices", str(n),
+    cmd = [sys.executable, "-m", "xuav_jax.train", "--scene", "suburban", "--preset", preset_name, "--devices", str(n),
            *flags, "--runs-dir", str(runs_dir), "--name", name, "--result-json", str(result_json), *extra]
     t0 = time.perf_counter()
     rc, tail = _run(cmd, f"train N={n}")

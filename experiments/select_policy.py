@@ -22,12 +22,14 @@ REPORTED_SEEDS = {1, 2, 3}  # experiments.eval_all's unseen layouts
 
 def main(argv=None) -> int:
     from xuav_jax import cli
+    from xuav_jax.config import Config
+    from xuav_jax.sim.env import EnvConfig
 
     p = cli.OneLineParser(prog="python -m experiments.select_policy", description=__doc__.split("\n\n")[0])
     p.add_argument("--candidates", required=True, help="comma-separated policy files (policy.msgpack)")
     p.add_argument("--seeds", default="4,5,6", help="comma-separated suburban validation layout seeds")
     p.add_argument("--episodes", type=int, default=100, help="episodes per layout")
-    cli.add_set_argument(p)
+    cli.add_config_arguments(p, Config(), own={"env.scene": "the suburban scene", "env.scene_seed": "--seeds"})
     p.add_argument("--out", default=str(RESULTS / "policy_selection.json"), help="result JSON path")
     args = p.parse_args(argv)
     paths = [c for c in args.candidates.split(",") if c]
@@ -45,7 +47,7 @@ def main(argv=None) -> int:
     from xuav_jax.flight.table import evaluate
 
     try:
-        config = cli.env_config(args, scene="suburban")
+        config = cli.configured(args, Config(env=EnvConfig(scene="suburban"))).env
     except cli.UsageError as e:
         p.error(str(e))
 

@@ -142,6 +142,12 @@ EVAL = [
     (["--set", "env.reward.alpha1=abc"], "env.reward.alpha1 must be a float"),
     (["--set", "env.max_steps=nan"], "env.max_steps must be an int"),
     (["--set", "env.goal_radius=nan"], "env.goal_radius must be a finite number"),
+    (["--env.reward.alpha1", "abc"], "env.reward.alpha1 must be a float"),
+    (["--alpha1", "abc"], "env.reward.alpha1 must be a float"),
+    (["--env.camera.fov_h_deg", "200"], "fov_h_deg must be in (0, 180)"),
+    (["--env.reward.alpha9", "1"], "unrecognized arguments: --env.reward.alpha9"),
+    (["--env.scene", "urban"], "unrecognized arguments: --env.scene"),
+    (["--set", "env.scene=urban"], "env.scene is set by --scene here"),
     (["--out", "/proc/nope/x"], "cannot write to /proc/nope/x"),
     (["--out", "/proc"], "cannot write to /proc: /proc is not writable"),  # exists, unwritable (even for root)
     (["--out", "{files}/a_file/eval"], "a_file is not a folder"),
@@ -176,6 +182,9 @@ EXPLAIN = [
     (["--recording", "{files}/outcome_9.npz", "--episode", "1"], "outcome_9.npz has outcome 9 for episode 1"),
     (["--recording", "{files}/outcome_negative.npz"], "outcome_negative.npz has outcome -1 for episode 0"),
     (["--recording", "{files}/float_lengths.npz"], "float32 lengths, not integers"),
+    (["--recording", "{files}/good.npz", "--set", "env.reward.alpha9=1"], "unknown config field 'env.reward.alpha9'"),
+    (["--recording", "{files}/good.npz", "--env.camera.fov_h_deg", "200"], "fov_h_deg must be in (0, 180)"),
+    (["--recording", "{files}/good.npz", "--set", "env.scene_seed=2"], "env.scene_seed is set by the recording here"),
     (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
     (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
 ]
@@ -195,6 +204,8 @@ REPORT = [
     (["--recording", "{files}/good.npz", "--out", "{files}/a_file/r.html"], "a_file is not a folder"),
     (["--recording", "{files}/good.npz", "--out", "{files}"], "it is a folder"),
     (["--recording", "{files}/good.npz", "--glb", "{files}/a_file/s.glb"], "a_file is not a folder"),
+    (["--recording", "{files}/good.npz", "--set", "env.reward.alpha9=1"], "unknown config field 'env.reward.alpha9'"),
+    (["--recording", "{files}/good.npz", "--env.max_steps", "0"], "max_steps must be >= 1"),
     (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
     (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
 ]
@@ -208,6 +219,11 @@ SCENES = [
     (["--check", "{files}/missing.xml"], "no such MJCF file"),
     (["--check", "{files}/malformed.xml"], "malformed MJCF"),
     (["--check", "{files}/scene_without_obstacles.xml"], "has no box, capsule or sphere obstacle"),
+    (["--check", "{files}/malformed.xml", "--set", "env.camera.fov_h_deg=200"], "fov_h_deg must be in (0, 180)"),
+    (["--check", "{files}/malformed.xml", "--env.goal_table", "x"], "env.goal_table must be an int"),
+    (["--check", "{files}/malformed.xml", "--set", "env.reward.alpha1=1"], "cannot be set here"),
+    (["--check", "{files}/malformed.xml", "--env.reward.alpha1", "1"], "unrecognized arguments"),
+    (["--kind", "urban", "--out", "x.xml", "--env.goal_table", "360"], "read by --check only"),
 ]
 
 RELEASE = [
@@ -235,6 +251,20 @@ RELEASE = [
     (["table", "--tag", "../x"], "--tag must be letters"),
     (["table", "--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
     (["table", "--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
+    (["table", "--set", "env.reward.alpha1=abc"], "env.reward.alpha1 must be a float"),
+    (["table", "--env.camera.fov_h_deg", "200"], "fov_h_deg must be in (0, 180)"),
+    (["table", "--set", "env.scene=urban"], "env.scene is set by the row here"),
+    (["table", "--set", "train.num_envs=4"], "cannot be set here"),
+    (["ship", "--run", "{files}/good_run", "--env.max_steps", "9"], "unrecognized arguments"),
+    (["seeds", "--sac.batch_size", "x"], "sac.batch_size must be an int"),
+    (["seeds", "--set", "train.seed=3"], "train.seed is set by --seeds here"),
+]
+
+TRUST = [
+    (["--method", "lime"], "unknown method"),
+    (["--set", "env.reward.alpha9=1"], "unknown config field 'env.reward.alpha9'"),
+    (["--env.max_steps", "0"], "max_steps must be >= 1"),
+    (["--set", "env.scene=urban"], "env.scene is set by --scenes here"),
 ]
 
 
@@ -256,6 +286,12 @@ def test_report(argv, message, capsys, files, tmp_path, monkeypatch):
 @pytest.mark.parametrize("argv, message", SCENES, ids=[" ".join(a) for a, _ in SCENES])
 def test_scenes(argv, message, capsys, files, tmp_path, monkeypatch):
     assert message in _run("xuav_jax.scenes.__main__", argv, capsys, files, tmp_path, monkeypatch)
+
+
+@pytest.mark.parametrize("argv, message", TRUST, ids=[" ".join(a) for a, _ in TRUST])
+def test_trust(argv, message, capsys, files, tmp_path, monkeypatch):
+    assert message in _run("xuav_jax.explain.trust", ["--out-dir", str(tmp_path / "cwd" / "results"), *argv], capsys, files,
+                           tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize("argv, message", RELEASE, ids=[" ".join(a) or "(none)" for a, _ in RELEASE])
@@ -306,7 +342,7 @@ def test_table_writes_its_files_once_the_rows_are_in(tmp_path, monkeypatch, caps
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "results" / "new"
 
-    def rows(checkpoint, episodes, seed, straight, out_dir, quiet):
+    def rows(checkpoint, episodes, seed, straight, out_dir, quiet, env):
         assert not out.exists(), "the output folder was made before the work"
         (out_dir / "suburban_committed").mkdir(parents=True)
         (out_dir / "suburban_committed" / "topview.png").write_bytes(b"png")
@@ -354,7 +390,6 @@ EXPERIMENTS = [
     ("experiments.straight_baseline", ["--bogus"], "unrecognized arguments"),
     ("experiments.bench_env", ["--envs", "0"], "env counts must be positive integers"),
     ("experiments.select_policy", ["--candidates", "/nonexistent.msgpack"], "no such policy file"),
-    ("xuav_jax.explain.trust", ["--method", "lime"], "unknown method"),
     ("xuav_jax.release", ["seeds", "--seeds", ""], "--seeds must be distinct integers"),
     ("xuav_jax.release", ["seeds", "--seeds", "0,0"], "--seeds must be distinct integers"),
     ("xuav_jax.release", ["seeds", "--seeds", "0-99999999999"], "--seeds must be distinct integers"),

@@ -34,11 +34,11 @@ def shared_envs(monkeypatch, suburban_env):
     """``make_env`` memoised on its config for the benchmarks (the session's suburban env included)."""
     _ENVS.setdefault(suburban_env.config, suburban_env)
 
-    def make_env(config="suburban", scene_seed=None, **kw):
-        if isinstance(config, str) and scene_seed is None and not kw:
+    def make_env(config="suburban", **kw):
+        if isinstance(config, str) and not kw:
             config = env_module.EnvConfig(scene=config)
-        if not isinstance(config, env_module.EnvConfig) or scene_seed is not None or kw:
-            return _make_env(config, scene_seed, **kw)
+        if not isinstance(config, env_module.EnvConfig) or kw:
+            return _make_env(config, **kw)
         if config not in _ENVS:
             _ENVS[config] = _make_env(config)
         return _ENVS[config]

@@ -14,10 +14,10 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def env():
-    from xuav_jax.sim.env import make_env
+    from xuav_jax.sim.env import EnvConfig, make_env
 
     brax_compat()
-    return make_env("suburban", heading_table=72, goal_table=360, max_steps=100)
+    return make_env(EnvConfig(heading_table=72, goal_table=360, max_steps=100))
 
 
 def _check(metrics: dict, params) -> None:
@@ -68,16 +68,15 @@ def test_brax_wrappers_give_fresh_episodes(env):
     and the observation) gives real episodes: each one after the first replays the env's first
     episode (Brax restores its first state), with its step count, return and outcome, and as many
     episodes end over N steps as the first one's length allows, as under our AutoReset."""
-    import dataclasses
-
     import jax.numpy as jnp
     from brax.envs.wrappers import training
 
+    from xuav_jax import tree
     from xuav_jax.sim.env import CRASH, TIME_LIMIT
     from xuav_jax.sim.wrappers import AutoReset
 
     n, steps, limit = 6, 100, 20
-    short = env.with_changes(max_steps=limit, reward=dataclasses.replace(env.config.reward, d_crash=9.0))  # some crash
+    short = env.with_config(tree.replace(env.config, {"max_steps": limit, "reward.d_crash": 9.0}))  # some crash
     keys = jax.random.split(jax.random.PRNGKey(0), n)
 
     def rollout(reset, step):

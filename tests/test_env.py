@@ -7,9 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from xuav_jax import tree
 from xuav_jax.flight.baselines import straight_policy
 from xuav_jax.sim import depth, features
-from xuav_jax.sim.env import CRASH, OUTCOMES, SceneError, make_env
+from xuav_jax.sim.env import CRASH, OUTCOMES, EnvConfig, SceneError, make_env
 from xuav_jax.sim.wrappers import AutoReset
 
 
@@ -111,7 +112,7 @@ def test_tiled_layouts_start_goal_bounds_and_depth():
     relative to it, and the culled caster matches mj_ray inside a tile away from the origin."""
     from test_depth import _mj_ray_distances
 
-    env = make_env("suburban", layouts=2, heading_table=72, goal_table=360)
+    env = make_env(EnvConfig(layouts=2, heading_table=72, goal_table=360))
     centres = np.asarray(env.starts.centres)
     assert centres.shape == (2, 2) and np.allclose(centres[0], 0) and centres[1, 0] > 300
     keys = jax.random.split(jax.random.PRNGKey(0), 32)
@@ -148,15 +149,16 @@ def test_tiled_layouts_start_goal_bounds_and_depth():
 
 def test_layouts_must_be_positive():
     with pytest.raises(SceneError, match="layouts"):
-        make_env("suburban", layouts=0)
+        make_env(EnvConfig(layouts=0))
 
 
 def test_random_starts_are_clear_at_rest_near_and_facing_obstacles():
     """Training's random starts: at rest, clear of obstacles but within ``start_clearance_max``
     of one and facing it, within 120 m of the goal, with a depth grid and goal distance that
     match the pose; ``fixed_start`` (what evaluations fly) starts at the centre again."""
-    env = make_env("suburban", random_start_prob=1.0, start_table=64, heading_table=72, goal_table=360,
-                   start_clearance_max=8.0, start_facing_obstacle=True)
+    env = make_env(tree.replace(EnvConfig(heading_table=72, goal_table=360), {
+        "starts.random_start_prob": 1.0, "starts.start_table": 64, "starts.start_clearance_max": 8.0,
+        "starts.start_facing_obstacle": True}))
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 64))
     xy = np.asarray(s.pipeline_state.qpos[:, :2])
     moved = np.linalg.norm(xy, axis=1) > 1e-3
@@ -182,6 +184,20 @@ def test_random_starts_are_clear_at_rest_near_and_facing_obstacles():
     assert env.config.starts.random_start_prob == 1.0, "fixed_start leaves the training env alone"
 
 
+def test_with_config_shares_the_tables_and_refuses_what_they_depend_on(suburban_env):
+    """``with_config``: a new config that differs in runtime fields only (reward, wind, noise, time
+    limit) flies on the same tables; one that changes what a table holds needs ``make_env``."""
+    windy = tree.replace(suburban_env.config, {"reward.alpha1": 50.0, "wind.mean_speed": 4.0, "max_steps": 100})
+    env = suburban_env.with_config(windy)
+    assert env.config == windy and env.tables is suburban_env.tables and env.starts is suburban_env.starts
+    assert suburban_env.config.reward.alpha1 != 50.0, "the original env keeps its config"
+    for path, value in (("camera.fov_h_deg", 100.0), ("goal_table", 360), ("starts.random_start_prob", 0.5)):
+        with pytest.raises(tree.ConfigError, match=path.split(".")[0] + " cannot change"):
+            suburban_env.with_config(tree.replace(suburban_env.config, path, value))
+    with pytest.raises(tree.ConfigError, match="max_steps must be >= 1"):
+        suburban_env.with_config(tree.replace(suburban_env.config, "max_steps", 0))
+
+
 def test_paper_start_keeps_its_episodes(suburban_env):
     """random_start_prob 0 (the default) draws the same goals and headings as before random
     starts existed: the evaluation tables stay reproducible."""
@@ -196,7 +212,8 @@ def test_paper_start_keeps_its_episodes(suburban_env):
 
 def test_near_goal_starts_are_clear_at_rest_a_few_metres_from_a_table_goal():
     """near_goal_start_prob: the last metres of a flight, from rest, with the start's own goal."""
-    env = make_env("suburban", near_goal_start_prob=0.5, start_table=64, heading_table=72, goal_table=360)
+    env = make_env(tree.replace(EnvConfig(heading_table=72, goal_table=360),
+                                {"starts.near_goal_start_prob": 0.5, "starts.start_table": 64}))
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(4), 64))
     xy, goal = np.asarray(s.pipeline_state.qpos[:, :2]), np.asarray(s.info["goal"])
     near = np.linalg.norm(xy, axis=1) > 1e-3

@@ -23,17 +23,16 @@ from xuav_jax.sac.training import check_split
 REPO = Path(__file__).resolve().parents[1]
 TWO_DEVICES = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
 # 10 iterations in 2 calls; updates once 32 transitions are stored (iteration 4 on): 14 updates
-CONFIG = tree.replace_by_name(
-    PRESETS["cpu"],
-    num_envs=8,
-    iterations_per_call=5,
-    updates_per_iteration=2,
-    replay_capacity=400,
-    learning_starts=16,
-    batch_size=32,
-    actor_hidden=(16, 16),
-    critic_hidden=(16, 16),
-)
+CONFIG = tree.replace(PRESETS["cpu"], {
+    "train.num_envs": 8,
+    "train.iterations_per_call": 5,
+    "train.updates_per_iteration": 2,
+    "train.replay_capacity": 400,
+    "train.learning_starts": 16,
+    "sac.batch_size": 32,
+    "sac.actor_hidden": (16, 16),
+    "sac.critic_hidden": (16, 16),
+})
 
 
 def _check(config, devices: int) -> None:
@@ -164,13 +163,13 @@ def test_rollouts_on_two_devices_match_one_device(two_device_run):
 
 def test_split_errors_name_the_field():
     _check(CONFIG, 2)
-    _check(tree.replace_by_name(CONFIG, replay_capacity=404), 1)  # one device: any capacity
+    _check(tree.replace(CONFIG, "train.replay_capacity", 404), 1)  # one device: any capacity
     with pytest.raises(DeviceError, match="num_envs 6 does not split evenly over 4 devices"):
-        _check(tree.replace_by_name(CONFIG, num_envs=6), 4)
+        _check(tree.replace(CONFIG, "train.num_envs", 6), 4)
     with pytest.raises(DeviceError, match="batch_size 32 does not split evenly over 3 devices"):
-        _check(tree.replace_by_name(CONFIG, num_envs=9, replay_capacity=405), 3)
+        _check(tree.replace(CONFIG, {"train.num_envs": 9, "train.replay_capacity": 405}), 3)
     with pytest.raises(DeviceError, match="replay_capacity 404 must be a multiple of num_envs 8"):
-        _check(tree.replace_by_name(CONFIG, replay_capacity=404), 2)
+        _check(tree.replace(CONFIG, "train.replay_capacity", 404), 2)
     with pytest.raises(DeviceError, match=r"--devices 3 but only 1 cpu device"):
         device_mesh(3)
 

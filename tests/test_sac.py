@@ -26,20 +26,19 @@ from xuav_jax.sac.replay import Transition, replay_add, replay_init, replay_samp
 from xuav_jax.sac.toy import PointToTarget
 from xuav_jax.sim.rollout import success_rate
 
-TINY = tree.replace_by_name(
-    PRESETS["cpu"],
-    num_envs=16,
-    iterations_per_call=50,
-    updates_per_iteration=2,
-    replay_capacity=20_000,
-    learning_starts=500,
-    batch_size=128,
-    actor_hidden=(32, 32),
-    critic_hidden=(32, 32),
-    actor_lr=1e-3,
-    critic_lr=1e-3,
-    alpha_lr=1e-3,
-)
+TINY = tree.replace(PRESETS["cpu"], {
+    "train.num_envs": 16,
+    "train.iterations_per_call": 50,
+    "train.updates_per_iteration": 2,
+    "train.replay_capacity": 20_000,
+    "train.learning_starts": 500,
+    "sac.batch_size": 128,
+    "sac.actor_hidden": (32, 32),
+    "sac.critic_hidden": (32, 32),
+    "sac.actor_lr": 1e-3,
+    "sac.critic_lr": 1e-3,
+    "sac.alpha_lr": 1e-3,
+})
 
 
 class CountingEnv(PointToTarget):
@@ -221,7 +220,7 @@ def test_checkpoint_round_trip(setup, trained, tmp_path):
 
     with pytest.raises(CheckpointError, match="obs size 2 but the environment has 4"):
         load_checkpoint(path, trainer.init(jax.random.PRNGKey(0)), obs_size=4)
-    other = tree.replace_by_name(TINY, actor_hidden=(16,))
+    other = tree.replace(TINY, "sac.actor_hidden", (16,))
     other = make_trainer(env, other.train, other.sac)
     with pytest.raises(CheckpointError, match="does not match"):
         load_checkpoint(path, other.init(jax.random.PRNGKey(0)))
@@ -262,7 +261,7 @@ def test_observation_normaliser_is_in_the_policy(setup, trained):
     params = trainer.policy_params(trained)
     assert float(trained.obs_stats.count) == 8000.0
     assert np.any(np.abs(np.asarray(params["obs_mean"])) > 1e-3) or np.any(np.abs(np.asarray(params["obs_std"]) - 1) > 1e-3)
-    off = tree.replace_by_name(TINY, normalize_observations=False)
+    off = tree.replace(TINY, "sac.normalize_observations", False)
     off = make_trainer(PointToTarget(), off.train, off.sac)
     plain = off.policy_params(trained)
     np.testing.assert_array_equal(plain["obs_mean"], 0.0)
@@ -281,7 +280,8 @@ def test_gpu_preset_is_the_recipe_and_runs_one_iteration_on_cpu():
              "train.time_budget_s"}
     assert different <= scale, f"the GPU recipe differs from the cpu one in the loop's scale alone, not in {different - scale}"
     assert gpu.train.replay_capacity % gpu.train.num_envs == 0, "splits over devices"
-    config = tree.replace_by_name(gpu, num_envs=256, iterations_per_call=1, replay_capacity=8192, learning_starts=0)
+    config = tree.replace(gpu, {"train.num_envs": 256, "train.iterations_per_call": 1, "train.replay_capacity": 8192,
+                                "train.learning_starts": 0})
     env = PointToTarget(dims=2)
     trainer = make_trainer(env, config.train, config.sac)
     ts = trainer.init(jax.random.PRNGKey(0))
@@ -312,13 +312,24 @@ def test_seeds_in_one_program_train_like_single_runs(tmp_path):
 
     from xuav_jax.sac.loop import Interrupted, run_training
 
-    config = tree.replace_by_name(TINY, num_envs=8, iterations_per_call=10, learning_starts=64, batch_size=32,
-                                  total_env_steps=480, eval_every_steps=160, eval_during_episodes=8, eval_episodes=0,
-                                  checkpoint_every_s=0.0, time_budget_s=0.0, actor_hidden=(16, 16), critic_hidden=(16, 16))
+    config = tree.replace(TINY, {
+        "train.num_envs": 8,
+        "train.iterations_per_call": 10,
+        "train.learning_starts": 64,
+        "sac.batch_size": 32,
+        "train.total_env_steps": 480,
+        "train.eval_every_steps": 160,
+        "train.eval_during_episodes": 8,
+        "train.eval_episodes": 0,
+        "train.checkpoint_every_s": 0.0,
+        "train.time_budget_s": 0.0,
+        "sac.actor_hidden": (16, 16),
+        "sac.critic_hidden": (16, 16),
+    })
     stacked = run_training(PointToTarget(), config, tmp_path / "both", env_name="toy", seeds=[0, 1])
     assert [r["seed"] for r in stacked["per_seed"]] == [0, 1]
     for i, s in enumerate((0, 1)):
-        single = run_training(PointToTarget(), tree.replace_by_name(config, seed=s), tmp_path / f"s{s}", env_name="toy")
+        single = run_training(PointToTarget(), tree.replace(config, "train.seed", s), tmp_path / f"s{s}", env_name="toy")
         assert stacked["per_seed"][i]["eval_curve"]["success_rate"] == single["eval_curve"]["success_rate"]
         assert stacked["per_seed"][i]["policy_env_steps"] == single["policy_env_steps"]
         assert (tmp_path / "both" / f"seed-{s}" / "policy.json").is_file()

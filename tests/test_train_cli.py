@@ -31,26 +31,27 @@ from xuav_jax.sac.toy import PointToTarget
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = {  # 80 env steps per call, updates from the 8th iteration on
-    "num_envs": 8,
-    "iterations_per_call": 10,
-    "updates_per_iteration": 1,
-    "replay_capacity": 2000,
-    "learning_starts": 64,
-    "batch_size": 32,
-    "actor_hidden": (16, 16),
-    "critic_hidden": (16, 16),
-    "checkpoint_every_s": 0.0,
-    "eval_episodes": 0,
-    "eval_every_steps": 0,
-    "time_budget_s": 0.0,
+    "train.num_envs": 8,
+    "train.iterations_per_call": 10,
+    "train.updates_per_iteration": 1,
+    "train.replay_capacity": 2000,
+    "train.learning_starts": 64,
+    "sac.batch_size": 32,
+    "sac.actor_hidden": (16, 16),
+    "sac.critic_hidden": (16, 16),
+    "train.checkpoint_every_s": 0.0,
+    "train.eval_episodes": 0,
+    "train.eval_every_steps": 0,
+    "train.time_budget_s": 0.0,
 }
-CONFIG = tree.replace_by_name(PRESETS["cpu"], **SMALL)
+CONFIG = tree.replace(PRESETS["cpu"], SMALL)
 
 
 def _flags(overrides: dict) -> list[str]:
+    """The dotted command-line flags of ``{path: value}``."""
     out = []
-    for name, value in overrides.items():
-        out.append("--" + name.replace("_", "-"))
+    for path, value in overrides.items():
+        out.append("--" + path)
         out.extend(str(v) for v in value) if isinstance(value, tuple) else out.append(str(value))
     return out
 
@@ -133,7 +134,8 @@ def test_nan_guard_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch, c
 def test_same_seed_same_policy_bit_for_bit(tmp_path):
     """A step budget, not wall clock, ends a run and schedules its evaluations: two runs of one
     config give the same parameters and pick the same policy."""
-    config = tree.replace_by_name(CONFIG, total_env_steps=480, eval_every_steps=160, eval_during_episodes=8, eval_episodes=8)
+    config = tree.replace(CONFIG, {"train.total_env_steps": 480, "train.eval_every_steps": 160,
+                                   "train.eval_during_episodes": 8, "train.eval_episodes": 8})
     results = [run_training(PointToTarget(), config, tmp_path / f"r{i}", env_name="toy") for i in (0, 1)]
     a, b = (_raw_state(tmp_path / f"r{i}" / CHECKPOINT) for i in (0, 1))
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
@@ -146,7 +148,8 @@ def test_same_seed_same_policy_bit_for_bit(tmp_path):
 def test_evaluations_during_training_fly_the_selection_env(tmp_path):
     # Training on the toy env, selecting on a variant where every episode succeeds at once:
     # the evaluations (and so the choice of policy) must come from the selection env.
-    config = tree.replace_by_name(CONFIG, total_env_steps=240, eval_every_steps=80, eval_during_episodes=4)
+    config = tree.replace(CONFIG, {"train.total_env_steps": 240, "train.eval_every_steps": 80,
+                                   "train.eval_during_episodes": 4})
     result = run_training(PointToTarget(), config, tmp_path / "s", env_name="toy", select_env=PointToTarget(tolerance=100.0))
     assert len(result["eval_curve"]["success_rate"]) == 3
     assert all(r == 1.0 for r in result["eval_curve"]["success_rate"])
@@ -160,7 +163,7 @@ def test_policy_card_documents_the_forward_pass(tmp_path):
     from xuav_jax.flight.policy import numpy_forward
     from xuav_jax.sac import load_policy_params
 
-    config = tree.replace_by_name(CONFIG, total_env_steps=160)
+    config = tree.replace(CONFIG, "train.total_env_steps", 160)
     run_training(PointToTarget(dims=2), config, tmp_path / "p", env_name="toy")
     params, card = load_policy_params(tmp_path / "p" / "policy", 4, 2)
     assert card["activation"] == "relu" and "tanh" in card["forward_pass"] and card["actor_hidden"] == [16, 16]
@@ -173,6 +176,13 @@ BAD_ARGUMENTS = [
     (["--num-envs", "0"], "num_envs must be >= 1"),
     (["--layouts", "0"], "layouts must be >= 1"),
     (["--num-envs", "many"], "train.num_envs must be an int"),
+    (["--train.num_envs", "0"], "num_envs must be >= 1"),
+    (["--env.reward.alpha1", "x"], "env.reward.alpha1 must be a float"),
+    (["--env.reward.alpha9", "1"], "unrecognized arguments: --env.reward.alpha9"),
+    (["--set", "train.num_envs=4", "--sac.batch_size", "0"], "batch_size must be >= 1"),
+    (["--env", "suburban"], "--env suburban is replaced by --scene suburban"),
+    (["--env", "forest"], "--env takes only 'toy'"),
+    (["--scene", "forest"], "scene must be one of: suburban, urban"),
     (["--critic-lr", "nan"], "sac.critic_lr must be a finite number"),
     (["--reward-scale", "inf"], "sac.reward_scale must be a finite number"),
     (["--reward-scale", "-1"], "reward_scale must be > 0"),
@@ -237,15 +247,59 @@ def test_bad_run_folders_and_checkpoints(tmp_path, capsys):
 
 
 def test_help_lists_every_config_field():
+    """Each leaf once, by its dotted path and (names being unique in the tree today) its last name,
+    with its docstring; preset values where they differ."""
+    import re
+
     out = subprocess.run([sys.executable, "-m", "xuav_jax.train", "--help"], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0
-    leaves = tree.leaves(Config())
-    names = [leaf.path.split(".")[-1] for leaf in leaves]
-    assert len(set(names)) == len(names), "leaf names are unique: each is a flag"
-    for leaf in leaves:
-        assert tree.flag_name(leaf.path) in out.stdout and leaf.path in out.stdout
+    short = tree.short_names(Config())
+    for leaf in tree.leaves(Config()):
+        lines = re.findall(rf"^  --{re.escape(leaf.path)}[ ,].*$", out.stdout, re.M)
+        assert len(lines) == 1, (leaf.path, lines)
+        alias = "--" + short[leaf.path].replace("_", "-")
+        assert f"{alias} " in lines[0] + " " or f"{alias}," in lines[0], (leaf.path, lines)
         assert leaf.doc, f"{leaf.path} has no docstring"
-    assert "cpu 1500.0, gpu 900.0" in out.stdout  # preset values shown where they differ
+        assert " ".join(leaf.doc.split()[:3]) in " ".join(out.stdout.split()), f"{leaf.path}'s docstring is not shown"
+    assert "cpu 1500.0, gpu 900.0" in " ".join(out.stdout.split())  # preset values shown where they differ
+
+
+def test_config_flags_by_path_aliases_only_where_unique():
+    """A tree where two leaves share a last name: both by path, neither by name; a unique name has
+    its alias; flags and --set land in command-line order, the last one winning."""
+    import dataclasses
+
+    from xuav_jax import cli
+
+    @dataclasses.dataclass(frozen=True)
+    class Part:
+        rate: float = 1.0
+        """a rate"""
+
+    @dataclasses.dataclass(frozen=True)
+    class Root:
+        a: Part = Part()
+        """one part"""
+        b: Part = Part()
+        """another part"""
+        steps: int = 3
+        """steps"""
+        sizes: tuple[int, ...] = (4,)
+        """sizes"""
+        on: bool = False
+        """a switch"""
+
+    p = cli.OneLineParser(prog="t")
+    cli.add_config_arguments(p, Root(), prefixes=())
+    options = p._option_string_actions
+    assert {"--a.rate", "--b.rate", "--steps", "--sizes", "--on", "--no-on"} <= set(options)
+    assert "--rate" not in options, "a name two leaves share is no alias"
+    args = p.parse_args(["--a.rate", "2", "--set", "b.rate=3", "steps=9", "--steps", "5", "--sizes", "1", "2", "--on"])
+    assert args.overrides == ["a.rate=2", "b.rate=3", "steps=9", "steps=5", "sizes=1,2", "on=true"]
+    assert cli.configured(args, Root()) == Root(a=Part(2.0), b=Part(3.0), steps=5, sizes=(1, 2), on=True)
+    assert p.parse_args(["--no-on"]).overrides == ["on=false"]
+    with pytest.raises(SystemExit):
+        p.parse_args(["--rate", "2"])
 
 
 # --- stopped runs ----------------------------------------------------------------------------

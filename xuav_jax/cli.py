@@ -1,4 +1,4 @@
-"""What every command line shares: one-line errors (exit 2), argument types, ``--set`` overrides.
+"""What every command line shares: one-line errors (exit 2), argument types, config overrides.
 
 A bad argument, value or input file a user can fix ends in ``error: <one line>`` on stderr and
 exit status 2, never a usage block or a traceback: :class:`OneLineParser` for argparse's own
@@ -13,9 +13,11 @@ import math
 import os
 import sys
 import tempfile
+import typing
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
+from xuav_jax import tree
 from xuav_jax.errors import UsageError, UserError  # noqa: F401  (UsageError: the commands raise it from here)
 
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed
@@ -136,28 +138,94 @@ def remove_stale_temps(*outputs) -> None:
                     pass
 
 
-def add_set_argument(parser: argparse.ArgumentParser, scope: str = "env") -> None:
-    """``--set PATH=VALUE ...``: override leaves of the config tree under ``scope``."""
+class ConfigScope(NamedTuple):
+    """What a command's config flags may set: leaves under ``prefixes`` (every leaf when empty),
+    except the paths of ``own``, which the command sets from its own options (path -> option)."""
+
+    prefixes: tuple[str, ...]
+    own: dict[str, str]
+
+
+class _Assign(argparse.Action):
+    """A config flag: appends ``PATH=VALUE`` to ``--set``'s list, in command-line order (a bool
+    flag's ``--no-`` form appends ``PATH=false``), after checking the value parses."""
+
+    def __init__(self, option_strings, dest, leaf: tree.Leaf, **kwargs):
+        self.leaf = leaf
+        if leaf.type is bool:
+            option_strings = [o for s in option_strings for o in (s, "--no-" + s[2:])]
+            kwargs["nargs"] = 0
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if self.leaf.type is bool:
+            text = "false" if option_string.startswith("--no-") else "true"
+        else:
+            text = values if isinstance(values, str) else ",".join(values)
+        try:
+            tree.parse_value(self.leaf.type, text, self.leaf.path)
+        except tree.ConfigError as e:
+            raise argparse.ArgumentError(self, str(e)) from None
+        setattr(namespace, self.dest, [*(getattr(namespace, self.dest, None) or []), f"{self.leaf.path}={text}"])
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, root, prefixes: tuple[str, ...] = ("env.",),
+                         own: dict[str, str] | None = None, presets: dict | None = None) -> None:
+    """``--set PATH=VALUE ...`` and one flag per leaf of the config tree ``root`` under ``prefixes``
+    (every leaf when empty): ``--env.reward.alpha1 40``, and ``--alpha1 40`` too where the last
+    name is unique in ``root`` and is not (a prefix of) one of the command's own options (explain's
+    ``--method`` stays the attribution method, trust's ``--methods`` keeps its abbreviation).  Each leaf is listed
+    once in ``--help``, with its docstring and its value in ``presets`` (``{name: config}``,
+    default: ``root``'s).  ``own``: paths the command sets from its own options (``{"env.scene":
+    "--scene"}``), which get no flag and which ``--set`` may not touch.  Every flag lands in
+    ``args.overrides`` as ``PATH=VALUE``, in order; :func:`configured` applies them."""
+    own = dict(own or {})
+    parser.set_defaults(config_scope=ConfigScope(tuple(prefixes), own))
+    if parser.usage is None:  # the options so far, then the config flags in one item, not ~60
+        parser.usage = " ".join(parser.format_usage().split()[1:]).replace("%", "%%") + " [--set PATH=VALUE ...] [--PATH V ...]"
+    example = " ".join(f"{p}{'reward.alpha1=50' if p == 'env.' else 'num_envs=64'}" for p in (prefixes or ("env.", "train.")))
     parser.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[], metavar="PATH=VALUE",
-                        help=f"override config fields, e.g. --set {scope}.reward.alpha1=50 {scope}.camera.fov_h_deg=100 "
-                             "(every field: python -m xuav_jax.train --help)")
+                        help=f"override config fields by path, e.g. --set {example}; each field also has a flag (below)")
+    short = tree.short_names(root)
+    theirs = list(parser._option_string_actions)  # the command's own options
+    presets = presets or {"": root}
+    groups = {}
+    for leaf in tree.leaves(root):
+        if (prefixes and not leaf.path.startswith(prefixes)) or leaf.path in own:
+            continue
+        names = ["--" + leaf.path]
+        alias = "--" + short[leaf.path].replace("_", "-") if leaf.path in short else None
+        if alias and not any(o.startswith(a) for o in theirs for a in (alias, "--no-" + alias[2:])):
+            names.append(alias)  # not where the command has that option, or one it abbreviates (--method: --methods)
+        section = leaf.path.rsplit(".", 1)[0]
+        group = groups.get(section) or groups.setdefault(section, parser.add_argument_group(f"config: {section}"))
+        values = {name: tree.get(config, leaf.path) for name, config in presets.items()}
+        shown = (f"{next(iter(values.values()))}" if len(set(map(repr, values.values()))) == 1
+                 else ", ".join(f"{name} {v}" for name, v in values.items()))
+        kwargs = {}
+        if typing.get_origin(leaf.type) is tuple:
+            kwargs = {"nargs": "*", "metavar": "N"}
+        elif leaf.type is not bool:
+            kwargs = {"metavar": "V"}
+        group.add_argument(*names, dest="overrides", action=_Assign, leaf=leaf, default=[],
+                           help=f"{leaf.doc} [{shown}]".replace("%", "%%"), **kwargs)
 
 
-def env_config(args, **fields):
-    """The :class:`xuav_jax.sim.env.EnvConfig` of a command's ``--set env.*`` overrides plus ``fields``
-    (e.g. ``scene=args.scene``); ``UsageError`` for a bad override or value."""
-    import dataclasses
-
-    from xuav_jax import config as cfg
-    from xuav_jax import tree
-
+def configured(args, base):
+    """``base`` (a config root) with the command line's ``--set`` assignments and config flags
+    applied in order, validated; ``UsageError`` for a bad path, value or a path the command sets
+    from its own option."""
+    scope = getattr(args, "config_scope", ConfigScope((), {}))
     try:
-        root = cfg.Config(env=dataclasses.replace(cfg.Config().env, **fields))
-        root = tree.apply(root, getattr(args, "overrides", []), allowed=("env.",))
-        tree.validate(root)
+        for assignment in args.overrides:
+            path = assignment.partition("=")[0].strip()
+            if path in scope.own:
+                raise UsageError(f"{path} is set by {scope.own[path]} here, not --set")
+        config = tree.apply(base, args.overrides, allowed=scope.prefixes)
+        tree.validate(config)
     except tree.ConfigError as e:
         raise UsageError(str(e)) from None
-    return root.env
+    return config
 
 
 def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:

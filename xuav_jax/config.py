@@ -7,9 +7,10 @@
     train   TrainConfig (xuav_jax.sac.config): the loop, budgets, evaluations
     sac     SACConfig (xuav_jax.sac.config): the algorithm
 
-Every leaf is documented once (the string under its field) and set from any command line
-that builds an env or trains as ``--set PATH=VALUE`` (``--set env.reward.alpha1=40``); the
-training command also has one flag per leaf (``--alpha1 40``).  Presets are values of the
+Every leaf is documented once (the string under its field) and set by its dotted path: in
+code ``tree.replace(config, "env.reward.alpha1", 40)``; on any command line that builds an env
+or trains, ``--set env.reward.alpha1=40`` or ``--env.reward.alpha1 40`` (``--alpha1 40`` where
+the last name is unique in the tree; :func:`xuav_jax.cli.add_config_arguments`).  Presets are values of the
 tree (Playground's ``default_config()`` plus overrides): ``cpu`` for this project's 2-core
 machines, ``gpu`` for one H100.  :func:`validate` checks every value once.
 """
@@ -66,19 +67,18 @@ LayerNorm, nine suburban layouts, a fifth of the episodes started at rest near t
 suburban validation layouts 4-6 (tiled, each episode in a random one) and the best one ships (docs/results.md: how each choice was
 measured)."""
 
-_GPU = tree.replace_by_name(
-    _RECIPE,
-    num_envs=1024,
-    updates_per_iteration=8,
-    batch_size=4096,
-    replay_capacity=1024 * 1024,
-    learning_starts=100_000,
-    total_env_steps=6_000_000,
-    eval_every_steps=750_000,
-    iterations_per_call=100,
-    checkpoint_every_s=600.0,
-    time_budget_s=900.0,
-)
+_GPU = tree.replace(_RECIPE, {
+    "train.num_envs": 1024,
+    "train.updates_per_iteration": 8,
+    "sac.batch_size": 4096,
+    "train.replay_capacity": 1024 * 1024,
+    "train.learning_starts": 100_000,
+    "train.total_env_steps": 6_000_000,
+    "train.eval_every_steps": 750_000,
+    "train.iterations_per_call": 100,
+    "train.checkpoint_every_s": 600.0,
+    "train.time_budget_s": 900.0,
+})
 """The GPU recipe: the same env, reward, starts, networks and selection as the cpu recipe, with
 1,024 envs, 8 updates of batch 4,096 per iteration (the shape that reached 95% in 50 s on one
 H100 before, docs/results.md), a 1M-row replay and 6M env steps, evaluated every 750k."""

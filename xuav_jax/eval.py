@@ -5,7 +5,7 @@ deterministic policy (the mean action); the same ``--seed`` gives the same goals
 table.  Prints the table in the paper's form and writes, under ``runs/eval/<scene>/`` (or
 ``--out``): ``table.json``, ``topview.png`` (Fig. 4) and ``episodes.npz`` (the recording
 ``python -m xuav_jax.explain`` and ``python -m xuav_jax.report`` read).  Any env setting can
-be changed with ``--set env.PATH=VALUE``.
+be changed by its path: ``--env.reward.alpha1 40`` (``--alpha1 40``) or ``--set env.reward.alpha1=40``.
 """
 
 from __future__ import annotations
@@ -17,9 +17,13 @@ from xuav_jax import cli
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 MAX_EPISODES = cli.MAX_EPISODES
+OWN = {"env.scene": "--scene", "env.scene_seed": "--scene-seed"}
+"""the env fields this command's own options set"""
 
 
 def build_parser():
+    from xuav_jax.config import Config
+
     p = cli.OneLineParser(prog="python -m xuav_jax.eval", description=__doc__.split("\n\n")[0].strip("`"))
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="scene to evaluate on")
     p.add_argument("--episodes", type=cli.episodes, default=100,
@@ -34,7 +38,7 @@ def build_parser():
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--devices", type=cli.positive, default=None, metavar="N",
                    help="split the episodes over N local devices (default: all; same results on any N)")
-    cli.add_set_argument(p)
+    cli.add_config_arguments(p, Config(), own=OWN)
     return p
 
 
@@ -43,7 +47,10 @@ def run(args) -> int:
     from xuav_jax.parallel import device_mesh
 
     device_mesh(args.devices, local=True)  # DeviceError (exit 2) before any work
-    config = cli.env_config(args, scene=args.scene, scene_seed=args.scene_seed)
+    from xuav_jax.config import Config
+    from xuav_jax.sim.env import EnvConfig
+
+    config = cli.configured(args, Config(env=EnvConfig(scene=args.scene, scene_seed=args.scene_seed))).env
     out = Path(args.out) if args.out else Path("runs") / "eval" / (
         args.scene if args.scene_seed is None else f"{args.scene}_seed{args.scene_seed}")
     if args.checkpoint and not Path(args.checkpoint).is_file():

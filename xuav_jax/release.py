@@ -11,7 +11,9 @@ training wall clock and device, the git commit, and the selection score that cho
 ``table`` evaluates a policy (default: the shipped one) and the fly-straight baseline on the
 committed scenes and the unseen layouts 1-3 of both kinds (100 episodes each, seed 0), writes
 ``table.json`` and ``table.md`` (the paper's layout) and the committed scenes' top views to
-``--out``, and, for the shipped policy, records every row's success rate in its card.
+``--out``, and, for the shipped policy, records every row's success rate in its card (unless
+an env setting was changed: ``--set env.PATH=VALUE`` or ``--env.PATH V`` on every row).
+``seeds`` takes every field of the config tree the same way (``--sac.batch_size 512``).
 """
 
 from __future__ import annotations
@@ -27,19 +29,26 @@ from xuav_jax import cli
 from xuav_jax.flight.policy import default_policy
 from xuav_jax.scenes.splits import TABLE_ROWS, UNSEEN_LAYOUTS
 
+TABLE_OWN = {"env.scene": "the row", "env.scene_seed": "the row"}
+"""the env fields each Table I row sets"""
+
 
 def table_rows(checkpoint: str | None = None, episodes: int = 100, seed: int = 0, scene_seeds=UNSEEN_LAYOUTS,
-               straight: bool = True, out_dir: Path | None = None, quiet: bool = True, log=print) -> list[dict]:
+               straight: bool = True, out_dir: Path | None = None, quiet: bool = True, log=print, env=None) -> list[dict]:
     """Table I rows: per scene kind, the committed scene then ``scene_seeds``; the SAC policy and,
-    with ``straight``, the baseline.  Recordings and top views go under ``out_dir`` (default runs/table)."""
+    with ``straight``, the baseline.  Recordings and top views go under ``out_dir`` (default runs/table).
+    ``env``: the ``EnvConfig`` every row flies, its scene and layout set by the row (default: the defaults)."""
+    import dataclasses
+
     from xuav_jax.flight.table import evaluate, format_table
     from xuav_jax.sim.env import EnvConfig
 
     out_dir = Path(out_dir or "runs/table")
+    env = env or EnvConfig()
     rows = []
     for scene in ("suburban", "urban"):
         for scene_seed in (None, *scene_seeds):
-            config = EnvConfig(scene=scene, scene_seed=scene_seed)
+            config = dataclasses.replace(env, scene=scene, scene_seed=scene_seed)
             for policy in ("sac", "straight") if straight else ("sac",):
                 t0 = time.perf_counter()
                 folder = out_dir / f"{scene}_{'committed' if scene_seed is None else scene_seed}"
@@ -146,6 +155,8 @@ def _git_commit() -> str:
 
 
 def build_parser() -> cli.OneLineParser:
+    from xuav_jax import config as cfg
+
     p = cli.OneLineParser(prog="python -m xuav_jax.release", description=__doc__.split("\n\n")[0].strip("`"))
     sub = p.add_subparsers(dest="command", required=True, parser_class=cli.OneLineParser)
     s = sub.add_parser("ship", help="make a finished run's policy the shipped one")
@@ -160,6 +171,7 @@ def build_parser() -> cli.OneLineParser:
     t.add_argument("--out", default="results", help="folder for table.json, table.md and the top views")
     t.add_argument("--tag", default="", help="file names table_<tag>.*; another policy's table")
     t.add_argument("--no-straight", action="store_true", help="skip the fly-straight baseline rows")
+    cli.add_config_arguments(t, cfg.Config(), own=TABLE_OWN)
     r = sub.add_parser("seeds", help="a recipe as a distribution: train seeds in one program, every Table I row for each")
     r.add_argument("--preset", default="cpu", help="the recipe: a preset of xuav_jax.config (cpu, gpu; default cpu)")
     r.add_argument("--seeds", type=_seeds_arg, default=list(range(8)), help="training seeds, e.g. 0-7 (default) or 0,3,5")
@@ -170,7 +182,7 @@ def build_parser() -> cli.OneLineParser:
                                                 "holding a checkpoint of the same recipe and seeds is resumed")
     r.add_argument("--runs-dir", default="runs", help="folder holding the run folders (default: runs)")
     r.add_argument("--out", default=None, help="output stem (default results/seeds_<preset>_recipe)")
-    cli.add_set_argument(r, scope="train")
+    cli.add_config_arguments(r, cfg.Config(), prefixes=(), own={"train.seed": "--seeds"}, presets=cfg.PRESETS)
     e = sub.add_parser("export", help="the deterministic policy as an ONNX graph, for runtimes without Python or JAX")
     e.add_argument("--onnx", required=True, metavar="PATH", help="the .onnx file to write")
     e.add_argument("--policy", default=None, metavar="PATH", help="policy .msgpack with its card (default: the shipped one)")
@@ -196,11 +208,10 @@ def run_seeds(args) -> int:
     from xuav_jax.flight.seeds import run_seeds as train_and_score
     from xuav_jax.sac.replay import check_replay_fits
 
-    config = tree.apply(cfg.preset(args.preset), args.overrides)
+    config = cli.configured(args, cfg.preset(args.preset))
     if not any(o.split("=")[0].strip() == "train.time_budget_s" for o in args.overrides):
         # the preset's wall-clock cap is sized for one seed; the seeds run the step budget
         config = tree.replace(config, "train.time_budget_s", 0.0)
-    config = cfg.validate(config)
     name = args.name or f"seeds-{args.preset}"
     if not name or name in (".", "..") or "/" in name or name.startswith("."):
         raise cli.UsageError(f"--name {name!r} must be a plain folder name inside --runs-dir (no '/', not starting with '.')")
@@ -262,9 +273,12 @@ def run(args) -> int:
         card = ship(Path(args.run), args.trained_by, args.commit, preset=args.preset)
         print(f"shipped {args.run} -> {default_policy()} (final success {card['success_rates']})")
         return 0
+    from xuav_jax.config import Config
     from xuav_jax.flight.table import format_table
     from xuav_jax.report import atomic_write_bytes
 
+    env = cli.configured(args, Config()).env
+    record = args.checkpoint is None and not args.overrides  # the card records the shipped policy's own table
     if args.checkpoint and not Path(args.checkpoint).is_file():
         raise cli.UsageError(f"checkpoint {args.checkpoint} does not exist")
     if args.tag and (not all(c.isalnum() or c in "-_." for c in args.tag) or args.tag.startswith(".")):
@@ -273,10 +287,11 @@ def run(args) -> int:
     out = cli.writable_folder(Path(args.out))
     runs = cli.writable_folder(Path("runs") / ("table" + (f"_{args.tag}" if args.tag else "")))
     card_path = default_policy().with_suffix(".json")
-    if args.checkpoint is None:
+    if record:
         cli.writable_file(card_path, f"the shipped policy's card {card_path} (pass --checkpoint for a table alone)")
     stem = "table" + (f"_{args.tag}" if args.tag else "")
-    rows = table_rows(args.checkpoint, args.episodes, args.seed, straight=not args.no_straight, out_dir=runs, quiet=True)
+    rows = table_rows(args.checkpoint, args.episodes, args.seed, straight=not args.no_straight, out_dir=runs, quiet=True,
+                      env=env)
     command = "python -m xuav_jax.release " + " ".join(sys.argv[1:])
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -290,7 +305,7 @@ def run(args) -> int:
     for src, dst in copies.items():
         if src.is_file():
             atomic_write_bytes(dst, src.read_bytes())
-    if args.checkpoint is None:  # the shipped policy's card records what it scored
+    if record:  # the shipped policy's card records what it scored
         card = json.loads(card_path.read_text())
         card.setdefault("success_rates", {}).update({f"table {r['label']}": r["success_rate"] for r in rows if r["policy"] == "sac"})
         card["table_command"] = command

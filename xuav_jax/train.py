@@ -1,7 +1,8 @@
 """``make train``: train the SAC navigation policy and write everything under ``runs/<name>/``.
 
     python -m xuav_jax.train                          # suburban scene, preset from the backend
-    python -m xuav_jax.train --env toy --num-envs 8   # any config field: --<field> VALUE or --set PATH=VALUE
+    python -m xuav_jax.train --scene urban --train.num_envs 8   # any config field: --PATH V, --NAME V or --set PATH=V
+    python -m xuav_jax.train --env toy --num-envs 8   # the seconds-long toy env (xuav_jax.sac.toy)
     python -m xuav_jax.train --name NAME --resume     # continue a stopped run
     python -m xuav_jax.train --help                   # every field, with its cpu/gpu preset value
     python -m xuav_jax.train --devices 2              # data-parallel over 2 devices (default: all)
@@ -22,7 +23,6 @@ import argparse
 import shlex
 import sys
 import time
-import typing
 from pathlib import Path
 
 from xuav_jax import cli, tree
@@ -30,7 +30,6 @@ from xuav_jax import config as cfg
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 PROCESS_START = time.perf_counter()
-ENVS = (*SCENE_KINDS, "toy")
 RATE = {"cpu": 1150.0}
 """env-steps/s of a preset's training on its machine, evaluations included, for the estimate
 printed up front (2-core CPU: 720k env steps in 623 s, results/train_cpu_720k.json)"""
@@ -43,50 +42,36 @@ REPLACED = {
 """flags that were renamed or removed, and what to use instead"""
 
 
+def _toy(text: str) -> str:
+    """argparse type of ``--env``: the toy env; a scene kind is ``--scene`` now."""
+    if text == "toy":
+        return text
+    if text in SCENE_KINDS:
+        raise argparse.ArgumentTypeError(f"--env {text} is replaced by --scene {text} (--env names the toy env only)")
+    raise argparse.ArgumentTypeError(f"--env takes only 'toy' (a scene: --scene {'|'.join(SCENE_KINDS)}), got {text!r}")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """Run options, then one flag per leaf of the config tree (named by the leaf)."""
+    """Run options, then one flag per leaf of the config tree (by path, and by name where unique)."""
     p = cli.OneLineParser(prog="python -m xuav_jax.train", usage="python -m xuav_jax.train [options] (--help lists every config field)",
                           description="Train SAC on the UAV navigation env (or the toy env). Config flags default to the preset's values.")
     run = p.add_argument_group("run")
-    run.add_argument("--env", choices=ENVS, default=None, help="a scene, or the toy env (default: env.scene, or the resumed run's)")
+    run.add_argument("--env", type=_toy, default=None, metavar="toy",
+                     help="train on the toy env instead of a scene (the scene is --scene / --env.scene)")
     run.add_argument("--preset", default=None, help=f"config preset: {', '.join(cfg.PRESETS)} (default: from jax.default_backend())")
-    run.add_argument("--name", default=None, help="run name; files go to <runs-dir>/<name>/ (default: <env>-<date>-<time>)")
+    run.add_argument("--name", default=None, help="run name; files go to <runs-dir>/<name>/ (default: <scene or toy>-<date>-<time>)")
     run.add_argument("--runs-dir", default="runs", help="folder holding the run folders (default: runs)")
     run.add_argument("--resume", action="store_true", help="continue run --name from its checkpoint (its config, plus any flags given)")
     run.add_argument("--result-json", default=None, help="also copy result.json to this path")
     run.add_argument("--devices", type=cli.positive, default=None, metavar="N",
                      help="split envs, replay and batches over N devices (default: all devices of all processes)")
-    cli.add_set_argument(run, scope="env")
     dist = p.add_argument_group("several hosts (each process calls jax.distributed.initialize)")
     dist.add_argument("--coordinator-address", default=None, metavar="HOST:PORT",
                       help="process 0's address and a free port (default: $JAX_COORDINATOR_ADDRESS)")
     dist.add_argument("--num-processes", type=cli.positive, default=None, metavar="P", help="processes in the run (default: $JAX_NUM_PROCESSES)")
     dist.add_argument("--process-id", type=cli.non_negative, default=None, metavar="I", help="this process, 0..P-1 (default: $JAX_PROCESS_ID)")
-    groups = {}
-    cpu, gpu = cfg.PRESETS["cpu"], cfg.PRESETS["gpu"]
-    for leaf in tree.leaves(cfg.Config()):
-        section = leaf.path.rsplit(".", 1)[0]
-        group = groups.get(section) or groups.setdefault(section, p.add_argument_group(f"config: {section}"))
-        a, b = tree.get(cpu, leaf.path), tree.get(gpu, leaf.path)
-        shown = f"{a}" if a == b else f"cpu {a}, gpu {b}"
-        kwargs = dict(dest=leaf.path, default=argparse.SUPPRESS, help=f"{leaf.doc} [{leaf.path}; {shown}]".replace("%", "%%"))
-        if leaf.type is bool:
-            group.add_argument(tree.flag_name(leaf.path), action=argparse.BooleanOptionalAction, **kwargs)
-        elif typing.get_origin(leaf.type) is tuple:
-            item = typing.get_args(leaf.type)[0]
-            group.add_argument(tree.flag_name(leaf.path), nargs="*", metavar="N",
-                               type=lambda text, leaf=leaf, item=item: _leaf_value(leaf, text, item), **kwargs)
-        else:
-            group.add_argument(tree.flag_name(leaf.path), metavar="V", type=lambda text, leaf=leaf: _leaf_value(leaf, text),
-                               **kwargs)
+    cli.add_config_arguments(p, cfg.Config(), prefixes=(), presets=cfg.PRESETS)
     return p
-
-
-def _leaf_value(leaf: tree.Leaf, text: str, kind=None):
-    try:
-        return tree.parse_value(kind or leaf.type, text, leaf.path)
-    except tree.ConfigError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _run_dir(args) -> Path:
@@ -101,7 +86,7 @@ def resolve(args, lead: bool = True) -> tuple[cfg.Config, str, Path]:
     """The run's config, env name and folder from parsed args (raises ``UsageError``/``ConfigError``)."""
     from xuav_jax.sac.checkpoint import read_checkpoint_meta
 
-    leaves = {leaf.path: getattr(args, leaf.path) for leaf in tree.leaves(cfg.Config()) if hasattr(args, leaf.path)}
+    given = {a.partition("=")[0].strip() for a in args.overrides}
     run_dir = _run_dir(args)
     if args.resume:
         if run_dir is None:
@@ -117,25 +102,21 @@ def resolve(args, lead: bool = True) -> tuple[cfg.Config, str, Path]:
             raise cli.UsageError(f"checkpoint {run_dir / 'checkpoint.msgpack'} has an unreadable config ({e}); "
                                  "it was written by another version") from None
         env_name = args.env or meta.get("env", base.env.scene)
+        config = cli.configured(args, base)
     else:
         base = cfg.preset(args.preset or cfg.default_preset_name())
-        env_name = args.env or leaves.get("env.scene", base.env.scene)
+        config = cli.configured(args, base)
+        env_name = args.env or config.env.scene
         run_dir = run_dir or Path(args.runs_dir) / f"{env_name}-{time.strftime('%Y%m%d-%H%M%S')}"
         if lead and (run_dir / "checkpoint.msgpack").exists():
             raise cli.UsageError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --name")
-    config = tree.apply(base, args.overrides)
-    for path, value in leaves.items():
-        config = tree.replace(config, path, tuple(value) if isinstance(value, list) else value)
-    if env_name in SCENE_KINDS:
-        config = tree.replace(config, "env.scene", env_name)
-    cfg.validate(config)
     if args.resume:
         changed = [leaf.path for leaf in tree.leaves(config)
                    if leaf.path not in RESUMABLE_CHANGES and leaf.value != tree.get(base, leaf.path)]
         if changed:
             raise cli.UsageError(f"--resume continues the run's recipe; {', '.join(changed)} would change it "
                                  f"(only {', '.join(RESUMABLE_CHANGES)} may): start a new run instead")
-    if env_name == "toy" and config.train.select_scene_seeds and "train.select_scene_seeds" in leaves:
+    if env_name == "toy" and config.train.select_scene_seeds and "train.select_scene_seeds" in given:
         raise cli.UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
     return config, env_name, run_dir
 

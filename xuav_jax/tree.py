@@ -7,9 +7,12 @@ is what every ``--help`` prints.  A node may define ``check(self) -> list[(bool,
 range checks, run by :func:`validate` (with every float leaf also checked for NaN and, unless
 its default is infinite, for infinity).  Paths are dotted: ``env.reward.alpha1``.
 
-Overrides come as ``PATH=VALUE`` strings (``--set env.reward.alpha1=40``, Playground style)
-and are parsed by the leaf's annotated type; every failure is a :class:`ConfigError` with a
-one-line message.
+Overrides name a leaf by its path, the one route everywhere: in code :func:`replace`
+(``replace(env_config, "reward.alpha1", 40)``); on command lines ``PATH=VALUE`` strings
+(``--set env.reward.alpha1=40``, Playground style, applied by :func:`apply`) and the flags
+``--env.reward.alpha1 40`` (with ``--alpha1 40`` where the last name is unique,
+:func:`short_names`; :func:`xuav_jax.cli.add_config_arguments`), parsed by the leaf's
+annotated type.  Every failure is a :class:`ConfigError` with a one-line message.
 """
 
 from __future__ import annotations
@@ -99,8 +102,19 @@ def get(config, path: str):
     return config
 
 
-def replace(config, path: str, value):
-    """``config`` with the value at dotted ``path`` replaced (nodes along the way copied)."""
+_MISSING = object()
+
+
+def replace(config, path, value=_MISSING):
+    """``config`` with the value at dotted ``path`` replaced (nodes along the way copied):
+    ``replace(env_config, "reward.alpha1", 50)``; or with every ``{path: value}`` of a mapping
+    replaced in order: ``replace(config, {"train.num_envs": 64, "sac.batch_size": 512})``."""
+    if value is _MISSING:
+        if not isinstance(path, dict):
+            raise TypeError("replace(config, path, value) or replace(config, {path: value, ...})")
+        for p, v in path.items():
+            config = replace(config, p, v)
+        return config
     head, _, rest = path.partition(".")
     if not is_node(config) or head not in {f.name for f in dataclasses.fields(config)}:
         raise ConfigError(f"unknown config field {path!r}")
@@ -231,21 +245,9 @@ def from_dict(cls: type, data: dict):
     return cls(**kwargs)
 
 
-def flag_name(path: str) -> str:
-    """The command-line flag of a leaf: its last name, dashed (``env.reward.alpha1`` -> ``--alpha1``)."""
-    return "--" + path.split(".")[-1].replace("_", "-")
-
-
-def path_of(config, name: str) -> str:
-    """The dotted path of the leaf whose last name is ``name`` (names are unique in a tree)."""
-    paths = [leaf.path for leaf in leaves(config) if leaf.path.split(".")[-1] == name or leaf.path == name]
-    if len(paths) != 1:
-        raise ConfigError(f"unknown config field {name!r}" if not paths else f"{name!r} is ambiguous: {', '.join(paths)}")
-    return paths[0]
-
-
-def replace_by_name(config, **values):
-    """``config`` with leaves replaced by their last name (``alpha1=50``) or dotted path."""
-    for name, value in values.items():
-        config = replace(config, path_of(config, name), value)
-    return config
+def short_names(config) -> dict[str, str]:
+    """``{path: last name}`` of the leaves whose last name no other leaf of ``config`` has: the
+    short aliases a command line may offer (``alpha1`` for ``env.reward.alpha1``)."""
+    paths = [leaf.path for leaf in leaves(config)]
+    last = [p.rsplit(".", 1)[-1] for p in paths]
+    return {p: n for p, n in zip(paths, last) if last.count(n) == 1}

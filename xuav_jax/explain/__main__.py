@@ -14,6 +14,7 @@ says so.  Prints the paper's textual explanation of steps
 and ``visual_raw.png`` (the same image alone, the fast path).
 ``--all`` prints every window of the episode with a distinguishable action, as a timeline.
 A window without one says so and names the nearest windows of the episode that have one.
+The env a re-run evaluation and the visual fly takes ``--set env.PATH=VALUE`` and ``--env.PATH V``.
 """
 
 from __future__ import annotations
@@ -28,8 +29,13 @@ from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METH
 from xuav_jax.explain.recordings import parse_reference
 from xuav_jax.scenes.layout import SCENE_KINDS
 
+OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
+"""the env fields this command's own options (or its recording) set"""
+
 
 def build_parser() -> OneLineParser:
+    from xuav_jax.config import Config
+
     p = OneLineParser(prog="python -m xuav_jax.explain", description=__doc__.split("\n\n")[0].strip("`"))
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="which evaluation recording")
     p.add_argument("--episode", type=cli.integer(0, None, "--episode"), default=0, help="episode index in the recording")
@@ -50,7 +56,7 @@ def build_parser() -> OneLineParser:
                    help="seed of the evaluation to re-run when there is no recording")
     p.add_argument("--out", default=None, help="output folder (default runs/explain/<scene>/ep<k>_w<W>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
-    cli.add_set_argument(p)
+    cli.add_config_arguments(p, Config(), own=OWN)
     return p
 
 
@@ -74,6 +80,10 @@ def _run(args) -> int:
     from xuav_jax.report import atomic_write_bytes
     from xuav_jax.sim import features
 
+    from xuav_jax.config import Config
+    from xuav_jax.sim.env import EnvConfig
+
+    env_config = cli.configured(args, Config(env=EnvConfig(scene=args.scene))).env  # a bad override: before any work
     k = args.episode
     out = Path(args.out) if args.out else Path("runs") / "explain" / args.scene / (
         f"ep{k}_all" if args.all else f"ep{k}_w{args.window}")
@@ -138,10 +148,12 @@ def _run(args) -> int:
             segments,
             visual_rgb,
         )
+        import dataclasses
+
         from xuav_jax.sim.env import make_env
 
         seed = int(rec.get("scene_seed", -1))
-        env = make_env(cli.env_config(args, scene=args.scene, scene_seed=None if seed < 0 else seed))
+        env = make_env(dataclasses.replace(env_config, scene_seed=None if seed < 0 else seed))
         cfg = VisualConfig()
         image = Renderer(env, cfg)(rec["xy"][w, k], rec["yaw"][w, k])
         chosen_depth = sorted({i for v in e.chosen.values() for i in v})

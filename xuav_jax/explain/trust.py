@@ -45,6 +45,7 @@ than ``-``; ``s`` = +1 for an increase / right turn, -1 for a decrease / left tu
 
 Writes ``<out-dir>/<tag>.json``, ``<tag>_deletion.png`` and ``<tag>_insertion.png`` (one panel
 per method) and ``<tag>.md`` (the tables); prints the bars and the method they choose.
+``--set env.PATH=VALUE`` / ``--env.PATH V``: the env a re-made recording and the visual fly.
 """
 
 from __future__ import annotations
@@ -477,14 +478,15 @@ def time_per_window(policy_fn, method: str, reference: np.ndarray, w: Windows, r
     return _robust_ms(times[3:])
 
 
-def time_visual(w: Windows, rec_xy: dict, repeats: int) -> dict:
-    """ms of the visual explanation (re-render, seeds, flood fill, colour, PNG) of a window."""
+def time_visual(w: Windows, rec_xy: dict, repeats: int, env_config=None) -> dict:
+    """ms of the visual explanation (re-render, seeds, flood fill, colour, PNG) of a window, in
+    the env of ``env_config`` (an ``EnvConfig``; its scene and layout are the recording's)."""
     from xuav_jax.explain.visual import Renderer, VisualConfig, save_png, segments, visual_rgb
     from xuav_jax.sim import features
-    from xuav_jax.sim.env import make_env
+    from xuav_jax.sim.env import EnvConfig, make_env
 
     scene = "suburban" if "suburban" in rec_xy else next(iter(rec_xy))
-    env = make_env(scene, rec_xy[scene]["scene_seed"])
+    env = make_env(dataclasses.replace(env_config or EnvConfig(), scene=scene, scene_seed=rec_xy[scene]["scene_seed"]))
     renderer = Renderer(env, VisualConfig())
     idx = np.flatnonzero(w.scene == scene)
     out = Path("runs") / "explanation_trust_visual.png"
@@ -668,7 +670,9 @@ def plot_curves(report: dict, kind: str, path: Path) -> None:
 # ------------------------------------------------------------------ main
 
 def build_parser() -> argparse.ArgumentParser:
+    from xuav_jax import cli
     from xuav_jax.cli import OneLineParser
+    from xuav_jax.config import Config
     from xuav_jax.explain.attribution import METHODS
 
     def count(lo):
@@ -699,6 +703,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=count(0), default=0, help="window sampling, random orders and noise")
     p.add_argument("--out-dir", default=str(RESULTS), help="where the JSON, PNGs and table go")
     p.add_argument("--tag", default="explanation_trust", help="file name stem of the outputs")
+    cli.add_config_arguments(p, Config(), own={"env.scene": "--scenes", "env.scene_seed": "the recordings"})
     return p
 
 
@@ -710,7 +715,8 @@ def load_recordings(args) -> tuple[dict, str]:
         raise UsageError(f"--recordings needs one file per scene ({len(args.scenes)}), got {len(args.recordings)}")
     recs, checkpoint = {}, None
     for i, scene in enumerate(args.scenes):
-        rec, _, checkpoint = load(scene, args.recordings[i] if args.recordings else None, args.checkpoint or checkpoint)
+        rec, _, checkpoint = load(scene, args.recordings[i] if args.recordings else None, args.checkpoint or checkpoint,
+                                  overrides=args.overrides)
         recs[scene] = {k: rec[k] for k in ("obs", "action", "length", "xy", "yaw")}
         recs[scene]["scene_seed"] = None if int(rec.get("scene_seed", -1)) < 0 else int(rec["scene_seed"])
     return recs, checkpoint
@@ -765,6 +771,10 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args, argv) -> int:
     from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, make_batched_attribution
 
+    from xuav_jax import cli
+    from xuav_jax.config import Config
+
+    env_config = cli.configured(args, Config()).env  # a bad override: before any work
     unknown = [m for m in args.methods if m not in METHODS]
     if unknown:
         raise UsageError(f"unknown method {unknown[0]!r}; valid: {', '.join(METHODS)}")
@@ -795,7 +805,7 @@ def _run(args, argv) -> int:
                                    for _ in range(args.random_draws)]),
         "timing_repeats": args.timing_repeats,
         "visual_ms": ({"median": 0.0, "best_round_median": 0.0} if args.no_visual
-                      else time_visual(w, recs, min(30, args.timing_repeats))),
+                      else time_visual(w, recs, min(30, args.timing_repeats), env_config)),
     }
     occ = make_batched_attribution(policy_apply, "occlusion")
     ctx["effects"] = single_deletion_effects(occ, params, w)

@@ -12,6 +12,7 @@ classes, text and per-feature contributions (Fig. 5), the Table I row and the pr
 ``--glb PATH`` also writes the scene's obstacles and every flight as one glTF binary;
 ``--video [PATH]`` renders flight ``--episode`` from a chase camera with its explanation on
 every frame to MP4 (MuJoCo offscreen: EGL, else OSMesa).  ``--no-html`` skips the page.
+A re-run evaluation flies the env of ``--set env.PATH=VALUE`` and ``--env.PATH V``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METH
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 ROOT = Path(__file__).resolve().parents[2]
+OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
+"""the env fields this command's own options (or its recording) set"""
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -40,6 +43,8 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from xuav_jax.config import Config
+
     p = OneLineParser(prog="python -m xuav_jax.report", description=__doc__.split("\n\n")[0].replace("``", ""))
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="which evaluation recording")
     p.add_argument("--episode", type=cli.integer(0, None, "--episode"), default=0,
@@ -66,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render only the first N steps of the flight")
     p.add_argument("--gl", default="egl,osmesa", help="offscreen OpenGL backends to try for --video, in order")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    cli.add_set_argument(p)
+    cli.add_config_arguments(p, Config(), own=OWN)
     return p
 
 
@@ -141,8 +146,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
+    from xuav_jax.config import Config
     from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.sim.env import EnvConfig
 
+    cli.configured(args, Config(env=EnvConfig(scene=args.scene)))  # a bad override: before any work
     if args.no_html and args.glb is None and args.video is None:
         raise UsageError("--no-html leaves nothing to write: add --glb PATH or --video")
     base = Path("runs") / "report" / args.scene

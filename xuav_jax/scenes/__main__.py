@@ -1,7 +1,9 @@
 """``python -m xuav_jax.scenes --kind suburban|urban --seed N --out PATH``: write a scene's MJCF.
 
 ``python -m xuav_jax.scenes --check PATH`` loads an MJCF scene the way the environment does
-and reports its obstacles and usable goal bearings (exit 2 if it cannot be used).
+and reports its obstacles and usable goal bearings (exit 2 if it cannot be used), for the env
+settings it reads: the camera, the goal distance and the goal table (``--set env.camera.fov_h_deg=100``,
+``--env.goal_distance 100``).
 """
 
 from __future__ import annotations
@@ -13,22 +15,31 @@ from xuav_jax import cli
 from xuav_jax.scenes import SCENE_KINDS, generate, scene_xml
 from xuav_jax.scenes.loading import SceneError
 
-GOAL_BEARINGS = 3600  # as xuav_jax.sim.env.EnvConfig.goal_table: 0.1 deg apart
+CHECK_READS = ("env.camera.", "env.goal_distance", "env.goal_table")
+"""the env settings --check reads, and so the ones it can be given"""
 
 
 def build_parser() -> cli.OneLineParser:
+    from xuav_jax.config import Config
+
     p = cli.OneLineParser(prog="python -m xuav_jax.scenes",
                           description="Generate a procedural scene as MJCF. The same kind and seed always give the same file.")
     p.add_argument("--kind", choices=SCENE_KINDS, help="scene kind (required unless --check)")
     p.add_argument("--seed", type=cli.integer(0, cli.MAX_SEED, "seed"), default=0, help="layout seed (non-negative integer, default 0)")
     p.add_argument("--out", help="output MJCF path (required unless --check)")
     p.add_argument("--check", metavar="PATH", help="validate an MJCF scene file instead of generating one")
+    cli.add_config_arguments(p, Config(), prefixes=CHECK_READS)
     return p
 
 
 def run(args) -> int:
+    from xuav_jax.config import Config
+
+    env = cli.configured(args, Config()).env
     if args.check:
-        return check(args.check)
+        return check(args.check, env)
+    if args.overrides:
+        raise cli.UsageError("env settings are read by --check only; a generated scene depends on --kind and --seed alone")
     if args.kind is None or args.out is None:
         raise cli.UsageError("--kind and --out are required (or use --check PATH)")
     xml = scene_xml(args.kind, args.seed)
@@ -47,23 +58,26 @@ def run(args) -> int:
     return 0
 
 
-def check(path: str) -> int:
-    """Load ``path`` as the env would; report obstacles, clear goal bearings and casting sizes."""
+def check(path: str, env=None) -> int:
+    """Load ``path`` as the env of ``env`` (an ``EnvConfig``; default: the defaults) would; report
+    obstacles, clear goal bearings and casting sizes."""
     import numpy as np
 
     from xuav_jax._quiet import mujoco
     from xuav_jax.scenes.layout import WORKSPACE_HALF
     from xuav_jax.scenes.loading import load_model
-    from xuav_jax.sim import depth, features, starts
+    from xuav_jax.sim import depth, starts
+    from xuav_jax.sim.env import EnvConfig
 
+    env = env or EnvConfig()
     model = load_model(path=path)
     obstacles = depth.obstacle_arrays(model)
     counts = {k: int(len(a["pos"])) for k, a in obstacles.items()}
     if not sum(counts.values()):
         raise SceneError(f"{path} has no box, capsule or sphere obstacle in its world body")
-    tables = depth.build_tables(model, depth.CameraConfig(), WORKSPACE_HALF)
-    bearings = starts.goal_bearings(tables, np.zeros((1, 2)), features.GOAL_DISTANCE, GOAL_BEARINGS)[0]
-    print(f"{path}: obstacles {counts}, {len(bearings)} of {GOAL_BEARINGS} goal bearings clear, "
+    tables = depth.build_tables(model, env.camera, WORKSPACE_HALF)
+    bearings = starts.goal_bearings(tables, np.zeros((1, 2)), env.goal_distance, env.goal_table)[0]
+    print(f"{path}: obstacles {counts}, {len(bearings)} of {env.goal_table} goal bearings clear, "
           f"rays cast per type {dict(zip(counts, tables.k))}")
     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "uav") < 0:
         print("note: the file has no 'uav' body; the env flies its own (xuav_jax.sim.dynamics), so none is needed")

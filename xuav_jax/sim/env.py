@@ -20,7 +20,7 @@ reset: training wraps the env in :class:`xuav_jax.sim.wrappers.AutoReset`, and o
 (Brax's) in their own wrappers.  Brax's ``AutoResetWrapper`` starts the next episode by
 putting back only the first state's physics and observation; ``step`` then puts back the
 episode's own info from ``info['episode_start']`` (see :meth:`NavEnv.replayed_start`).
-``make_env(layouts=N)`` tiles N layouts in one world (see
+``EnvConfig(layouts=N)`` tiles N layouts in one world (see
 :func:`xuav_jax.scenes.layout.tiled`); each episode starts at a random one's centre.
 """
 
@@ -142,16 +142,19 @@ class NavEnv(Env):
         return env
 
     RUNTIME_FIELDS = ("wind", "depth_noise", "reward", "max_steps")
-    """config fields no table depends on: :meth:`with_changes` swaps them without a rebuild"""
+    """config fields no table depends on: :meth:`with_config` swaps them without a rebuild"""
 
-    def with_changes(self, **changes) -> "NavEnv":
-        """This env with :data:`RUNTIME_FIELDS` changed (e.g. ``wind=WindConfig(...)``), sharing every table."""
-        bad = set(changes) - set(self.RUNTIME_FIELDS)
+    def with_config(self, config: EnvConfig) -> "NavEnv":
+        """This env flying ``config``, sharing every table: ``config`` may differ from this env's in
+        :data:`RUNTIME_FIELDS` alone (e.g. ``tree.replace(env.config, "wind.mean_speed", 4.0)``);
+        ``tree.ConfigError`` naming the other fields that differ (those need :func:`make_env`)."""
+        tree.validate(config)
+        bad = [f.name for f in dataclasses.fields(EnvConfig)
+               if f.name not in self.RUNTIME_FIELDS and getattr(config, f.name) != getattr(self.config, f.name)]
         if bad:
-            raise tree.ConfigError(f"{', '.join(sorted(bad))} cannot change without rebuilding the env (make_env)")
+            raise tree.ConfigError(f"{', '.join(bad)} cannot change without rebuilding the env (make_env)")
         env = copy.copy(self)
-        env.config = dataclasses.replace(self.config, **changes)
-        tree.validate(env.config)
+        env.config = config
         return env
 
     # ------------------------------------------------------------------ Env interface
@@ -335,23 +338,19 @@ class NavEnv(Env):
         return State(pipeline_state=data, obs=obs, reward=r, done=f32(done), metrics=metrics, info=info)
 
 
-def make_env(config: EnvConfig | str = "suburban", scene_seed: int | None = None, *, path: str | None = None,
-             seeds=None, **overrides) -> NavEnv:
-    """The navigation env of ``config`` (an :class:`EnvConfig`, or a scene kind for short).
+def make_env(config: EnvConfig | str = "suburban", *, path: str | None = None, seeds=None) -> NavEnv:
+    """The navigation env of ``config``: an :class:`EnvConfig`, or a scene kind for short
+    (``make_env("urban")``, its defaults).  Change a setting by its path, e.g.
+    ``make_env(tree.replace(EnvConfig(scene="urban"), "reward.alpha1", 50))``.
 
-    ``scene_seed``: a generated layout instead of the committed scene; ``path``: an MJCF file
-    instead of a scene kind; ``seeds``: these generated layouts tiled (e.g. validation
-    layouts), overriding ``scene_seed`` and ``layouts``.  ``overrides`` set leaves of the
-    config by name, e.g. ``make_env("urban", max_steps=600, alpha1=50)``.  Raises
+    ``path``: an MJCF file instead of the scene kind's layout; ``seeds``: these generated layouts
+    tiled (e.g. the validation layouts), instead of ``scene_seed`` and ``layouts``.  Raises
     :class:`SceneError` for a scene that cannot be used, ``tree.ConfigError`` for bad values.
     """
     if isinstance(config, str):
         if path is None and config not in SCENE_KINDS:
             raise SceneError(f"unknown scene {config!r}; valid scenes: {', '.join(SCENE_KINDS)}")
-        config = EnvConfig(scene=config if config in SCENE_KINDS else "suburban", scene_seed=scene_seed)
-    elif scene_seed is not None:
-        config = dataclasses.replace(config, scene_seed=scene_seed)
-    config = tree.replace_by_name(config, **overrides)
+        config = EnvConfig(scene=config if config in SCENE_KINDS else "suburban")
     if config.layouts < 1:
         raise SceneError(f"layouts must be >= 1, got {config.layouts}")
     if seeds is None and config.layouts > 1:
@@ -363,8 +362,3 @@ def make_env(config: EnvConfig | str = "suburban", scene_seed: int | None = None
         return NavEnv(model, config, scene_name=f"{config.scene} x{len(list(seeds))}", centres=centres)
     model = load_model(config.scene, config.scene_seed, path)
     return NavEnv(model, config, scene_name=config.scene if path is None else Path(path).stem)
-
-
-def make_tiled_env(scene: str, seeds, **overrides) -> NavEnv:
-    """The navigation env on the generated layouts ``seeds`` of kind ``scene``, tiled side by side."""
-    return make_env(scene, seeds=list(seeds), **overrides)
