@@ -1,0 +1,212 @@
+"""A depth image in, a command and its explanation out (issue 26 item 5): the features of an image
+match the env's, on synthetic images and on MuJoCo's rendered ones; bad images and cards are refused."""
+
+import json
+
+import numpy as np
+import pytest
+
+from xuav_jax.deploy import DepthGrid, DepthImageError, Intrinsics, state_features
+from xuav_jax.sim import depth, features
+
+ZED = Intrinsics.from_fov(1280, 720)
+
+
+def _pixel(k: Intrinsics, u: float, w: float) -> tuple[int, int]:
+    """The pixel (row, col) whose centre ray is nearest slope ``y / x = u``, ``z / x = w``."""
+    return int(round(k.cy - w * k.fy)), int(round(k.cx - u * k.fx))
+
+
+def test_state_features_are_the_envs(suburban_env):
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        xy, goal = rng.uniform(-150, 150, 2).astype(np.float32), rng.uniform(-150, 150, 2).astype(np.float32)
+        yaw, speed, rate = rng.uniform(-4, 4), rng.uniform(0, 8), rng.uniform(-1.4, 1.4)
+        v = speed * np.array([np.cos(yaw + 0.3), np.sin(yaw + 0.3)])  # any direction: the feature is the norm
+        env_obs = suburban_env.observation(jnp.zeros(25), jnp.asarray(xy), jnp.float32(yaw),
+                                           jnp.asarray([v[0], v[1], rate], jnp.float32), jnp.asarray(goal))
+        np.testing.assert_allclose(state_features(xy, yaw, goal, speed, rate), np.asarray(env_obs)[25:], atol=2e-6)
+
+
+def test_one_near_pixel_marks_its_cell_only():
+    """An image at 30 m with one pixel at 5 m: that cell reads (20 - 5) / 20, the rest vacant;
+    the env's cells are equiangular in azimuth, not equal in pixels."""
+    grid = DepthGrid(ZED)
+    u_edges, w_edges = depth.image_edges(depth.CameraConfig(), 5, 5)
+    assert [s.stop - s.start for s in grid._col_slices] == [349, 205, 176, 205, 349]
+    for cell in (0, 7, 12, 24):
+        r, c = divmod(cell, 5)
+        u, w = np.tan((np.arctan(u_edges[c]) + np.arctan(u_edges[c + 1])) / 2), (w_edges[r] + w_edges[r + 1]) / 2
+        image = np.full((720, 1280), 30.0, np.float32)
+        image[_pixel(ZED, u, w)] = 5.0
+        f = grid(image)
+        assert f[cell] == pytest.approx(0.75) and np.count_nonzero(f) == 1, (cell, f)
+    image = np.full((720, 1280), np.inf, np.float32)
+    assert not grid(image).any()  # inf = nothing within range
+
+
+def test_a_pixel_on_a_cell_edge_counts_on_both_sides():
+    u_edges, _ = depth.image_edges(depth.CameraConfig(), 5, 5)
+    grid = DepthGrid(ZED)
+    image = np.full((720, 1280), np.inf, np.float32)
+    image[360, int(np.floor(ZED.cx - u_edges[2] * ZED.fx + 0.5))] = 12.0  # the pixel whose footprint holds the 11 deg edge
+    f = grid(image).reshape(5, 5)
+    assert np.count_nonzero(f) == 2 and f[2, 1] == f[2, 2] == pytest.approx(0.4)
+
+
+def test_ray_depth_is_converted_to_planar():
+    rng = np.random.default_rng(1)
+    planar = rng.uniform(1.0, 25.0, (720, 1280)).astype(np.float32)
+    u, w = ZED.slopes()
+    ray = planar * np.sqrt(1 + u[None, :] ** 2 + w[:, None] ** 2)
+    np.testing.assert_allclose(DepthGrid(ZED, kind="ray")(ray), DepthGrid(ZED)(planar), atol=2e-6)
+
+
+@pytest.mark.parametrize("image, message", [
+    (np.ones((360, 640), np.float32), "is 360 x 640; this camera's is 720 x 1280"),
+    (np.ones((720, 1280), np.uint16), "uint16, not float metres (millimetres? divide by 1000)"),
+    (np.where(np.eye(720, 1280, dtype=bool), np.nan, 5.0).astype(np.float32), "720 NaN pixels"),
+    (np.full((720, 1280), -np.inf, np.float32), "negative pixels"),
+    (np.zeros((720, 1280), np.float32), "all zero"),
+    (np.full((720, 1280), 4500.0, np.float32), "finite depth of 4500, beyond 1000 m: is it in millimetres"),
+], ids=["shape", "integer", "nan", "negative", "zero", "millimetres"])
+def test_bad_images_are_refused(image, message):
+    with pytest.raises(DepthImageError, match=None) as e:
+        DepthGrid(ZED)(image)
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_cameras_that_cannot_give_the_grid_are_refused():
+    with pytest.raises(DepthImageError, match="does not cover the camera's horizontal field of view"):
+        DepthGrid(Intrinsics.from_fov(1280, 720, 90.0, 70.0))
+    with pytest.raises(DepthImageError, match="too coarse"):
+        DepthGrid(Intrinsics.from_fov(6, 720))
+    wide = Intrinsics.from_fov(1600, 900, 130.0, 90.0)  # wider than the env's camera: the extra pixels are ignored
+    grid = DepthGrid(wide)
+    assert grid._cols.start > 0 and grid._rows.start > 0
+
+
+def test_a_card_must_match_the_env():
+    import dataclasses
+
+    from xuav_jax.deploy.pilot import CardMismatchError, check_card
+    from xuav_jax.flight.policy import default_policy
+    from xuav_jax.sim.env import EnvConfig
+
+    card = json.loads(default_policy().with_suffix(".json").read_text())
+    check_card(card, EnvConfig())
+    other = EnvConfig(camera=dataclasses.replace(EnvConfig().camera, fov_h_deg=100.0))
+    with pytest.raises(CardMismatchError, match=r"camera.fov_h_deg 110.0 \(here 100.0\)"):
+        check_card(card, other)
+    with pytest.raises(CardMismatchError, match="goal_distance"):
+        check_card(card, EnvConfig(goal_distance=100.0))
+    with pytest.raises(CardMismatchError, match="records no env config"):
+        check_card({"format": "x"}, EnvConfig())
+
+
+def test_the_pilot_explains_its_last_window_as_explain_does():
+    from xuav_jax.deploy.pilot import Pilot
+    from xuav_jax.explain import explain_window
+    from xuav_jax.explain.attribution import make_attribution
+    from xuav_jax.flight import policy
+
+    fn, _ = policy.load("sac")
+    k = Intrinsics.from_fov(160, 90)
+    reference = np.full(29, 0.1, np.float32)
+    pilot = Pilot(fn, DepthGrid(k), reference)
+    rng = np.random.default_rng(2)
+    frames = []
+    for t in range(7):
+        image = rng.uniform(3.0, 40.0, (90, 160)).astype(np.float32)
+        frames.append(pilot(image, (100.0, 20.0), (t * 0.5, 0.0), 0.1 * t, 2.0 + t, 0.05 * t))
+    assert [f.explanation is None for f in frames] == [True] * 4 + [False] * 3
+    obs, act = np.stack([f.obs for f in frames]), np.stack([f.action for f in frames])
+    np.testing.assert_allclose(act, np.asarray(fn(obs)), atol=1e-6)
+    want = explain_window(make_attribution(fn, "occlusion", reference), obs, act, 2, 5)
+    assert frames[-1].explanation.lines == want.lines
+    np.testing.assert_allclose(frames[-1].explanation.gradients, want.gradients, atol=1e-6)
+    assert frames[-1].velocity == pytest.approx((act[-1, 0] + 1) * 4.0)
+    assert "steps 2-6" in frames[-1].line()
+
+
+@pytest.fixture(scope="module")
+def gl():
+    from xuav_jax.report.video import RendererError, pick_backend
+
+    try:
+        return pick_backend(["egl", "osmesa"])
+    except RendererError as e:
+        pytest.skip(str(e))
+
+
+def test_rendered_images_give_the_env_features(small_recording, gl):
+    """MuJoCo's 1280 x 720 depth render at recorded poses against the env's exact camera (the
+    recorded observation): the issue's bars at a few poses (``--check`` measures many)."""
+    from xuav_jax.deploy.render import DepthRenderer, scene_spec
+    from xuav_jax.flight import recording
+
+    rec = recording.read(small_recording)
+    renderer = DepthRenderer(scene_spec("suburban"), ZED, backend=gl)
+    grid = DepthGrid(ZED)
+    poses = [(k, t) for k in range(2) for t in range(0, int(rec["length"][k]), 40)]
+    got = np.stack([grid(renderer(rec["xy"][t, k], rec["yaw"][t, k])) for k, t in poses])
+    renderer.close()
+    want = np.stack([rec["obs"][t, k, :25] for k, t in poses])
+    err = np.abs(got.astype(np.float64) - want) * features.DEPTH_RANGE
+    assert (err <= 0.1).mean() >= 0.99, err.max(axis=1)
+    assert not ((features.feature_to_depth(want) < 10) & (got == 0)).any()
+    assert (want > 0).sum() > 20  # the poses see obstacles
+
+
+def test_an_off_centre_wider_camera_sees_the_same_cells(small_recording, gl):
+    """Intrinsics are honoured: a wider image with its principal point off centre (same focal
+    lengths) gives the centred camera's features."""
+    from xuav_jax.deploy.render import DepthRenderer, scene_spec
+    from xuav_jax.flight import recording
+
+    rec = recording.read(small_recording)
+    centred = Intrinsics.from_fov(640, 360)
+    wide = Intrinsics(720, 420, centred.fx, centred.fy, centred.cx + 40 + 17, centred.cy + 30 - 11)
+    got = []
+    for k in (centred, wide):
+        renderer, grid = DepthRenderer(scene_spec("suburban"), k, backend=gl), DepthGrid(k)
+        got.append(np.stack([grid(renderer(rec["xy"][t, 0], rec["yaw"][t, 0])) for t in (0, 30, 60)]))
+        renderer.close()
+    assert (got[0] > 0).sum() > 5
+    assert np.abs(got[0] - got[1]).max() * features.DEPTH_RANGE <= 0.01  # the same rays: the same depths
+
+
+def test_replay_prints_commands_and_writes_figures(small_recording, gl, tmp_path, capsys):
+    from xuav_jax.deploy.__main__ import main
+
+    out = tmp_path / "replay.json"
+    assert main(["--replay", str(small_recording), "--episodes", "1", "--frames", "12", "--fast",
+                 "--resolution", "320x180", "--gl", gl, "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    steps = [line for line in lines if line.startswith("step ")]
+    assert len(steps) == 12 and "Velocity Action" in steps[-1] and "steps 7-11" in steps[-1]
+    result = json.loads(out.read_text())
+    assert result["frames"] == 12 and result["command"].startswith("python -m xuav_jax.deploy --replay")
+    assert 0 < result["latency_ms"]["median"] <= result["latency_ms"]["p99"]
+    assert result["action_gap_vs_recording"]["median"] < 0.1  # a coarse image: near, not equal
+
+
+def test_one_image_on_the_command_line(tmp_path, capsys):
+    from xuav_jax.deploy.__main__ import main
+
+    image = np.full((36, 64), np.inf, np.float32)
+    image[10:26, 28:36] = 4.0  # an obstacle dead ahead
+    np.save(tmp_path / "d.npy", image)
+    assert main(["--image", str(tmp_path / "d.npy"), "--resolution", "64x36", "--goal", "120,0",
+                 "--odometry", "0,0,0,4,0"]) == 0
+    out = capsys.readouterr().out
+    assert "Depth_33 0.800" in out and "Depth_11 0.000" in out and "command:" in out and "Yaw Rate Action" in out
+
+
+def test_help():
+    from xuav_jax.deploy.__main__ import build_parser
+
+    text = build_parser().format_help()
+    assert "--replay" in text and "--check" in text and "--fast" in text and "planar" in text

@@ -1,0 +1,220 @@
+"""A metric depth image plus goal and odometry -> the 29 features, as the env computes them.
+
+The env's camera (:mod:`xuav_jax.sim.depth`) gives each of the 5x5 cells the closest *planar*
+depth (metres along the optical axis) of anything in the cell's view volume: columns are
+equiangular in azimuth (five 22 deg bands of the 110 deg), rows uniform in ``z / x`` over
+``+-tan(35 deg)`` (pinhole rows), the cell the cone ``u[j+1] <= y/x <= u[j], w[i+1] <= z/x <=
+w[i]`` (:func:`xuav_jax.sim.depth.image_edges`).  A real depth camera (ZED 2, MuJoCo's
+offscreen depth render) is a pinhole camera: pixel ``(r, c)`` looks along ``y / x = -(c - cx)
+/ fx``, ``z / x = -(r - cy) / fy``.  :class:`DepthGrid` gives each cell the pixels whose
+footprint (centre +- half a pixel) meets the cell's cone, so the one pixel straddling a cell
+edge counts on both sides, as the exact camera counts a point on an edge plane (the column
+bands are of unequal pixel widths: 349, 205, 176, 205, 349 at 1280 px), takes each cell's
+minimum and encodes it as the env does: ``(20 - d) / 20`` for ``d <= 20`` m, 0 (vacant)
+beyond (:mod:`xuav_jax.sim.features`).  A pixel reports the depth at its centre ray, so what
+lies wholly between pixel centres (a sliver of a pole's edge in a cell) is missed: the check
+(:mod:`~xuav_jax.deploy.check`) measures how often.  Pixels outside the
+env's field of view are ignored; an image that does not cover it is refused.
+
+Planar or ray depth: the ZED SDK's ``DEPTH`` measure and MuJoCo's depth buffer are planar
+(z-buffer) depth, the default; a ray-distance image (``kind="ray"``, e.g. a lidar-style
+range image on the same pinhole grid) is converted per pixel by ``x = r / sqrt(1 + u^2 + w^2)``.
+
+The image must be float metres: ``+inf`` reads as nothing within range (ZED's "too far"), 0
+as an obstacle at the camera.  NaN (ZED's "unknown"), negative values (ZED's ``-inf``, "too
+close"), an all-zero frame, integer images (millimetres) and a cell whose closest depth is
+finite and beyond :data:`MAX_FINITE_DEPTH` (an image in millimetres) are refused with one line
+(:class:`DepthImageError`): which value an unknown pixel should take is the flight
+computer's decision, not ours.
+
+State features (:func:`state_features`) take the odometry in the env's frame: world ``x, y``
+(metres, ENU), heading ``yaw`` (radians, counter-clockwise from +x), planar speed (m/s) and
+yaw rate (rad/s, counter-clockwise positive, as MuJoCo's ``qvel[2]`` and ROS's REP 103); the
+feature's sign is the paper's (positive = turning right).
+
+The rest of the room: :mod:`~xuav_jax.deploy.render` (MuJoCo's offscreen depth camera at the
+env's camera pose), :mod:`~xuav_jax.deploy.pilot` (frame -> command -> explanation, the card
+check), :mod:`~xuav_jax.deploy.check` (the measurement against the env's exact camera) and
+the command (``python -m xuav_jax.deploy``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from xuav_jax.errors import UserError
+from xuav_jax.sim import features
+
+KINDS = ("planar", "ray")
+MAX_FINITE_DEPTH = 1000.0
+"""metres: a finite depth beyond this is taken for an image in the wrong units (a ZED 2 reports
+at most 40 m, and ``inf`` beyond)"""
+
+
+class DepthImageError(UserError):
+    """A depth image that is not a float image of metres of the camera's shape (one line)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Intrinsics:
+    """A pinhole depth camera: image size and focal lengths / principal point in pixels.
+
+    Pixel centres lie at integer coordinates (OpenCV's and the ZED SDK's convention): pixel
+    ``(r, c)`` looks along ``(1, -(c - cx) / fx, -(r - cy) / fy)`` in the camera frame
+    (x forward, y left, z up)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @classmethod
+    def from_fov(cls, width: int, height: int, fov_h_deg: float = 110.0, fov_v_deg: float = 70.0) -> "Intrinsics":
+        """A centred camera whose image spans ``fov_h_deg x fov_v_deg`` exactly (edge to edge).
+
+        ZED 2-like 720p: ``Intrinsics.from_fov(1280, 720)`` (non-square pixels: fx 448.1,
+        fy 514.1; the ZED's own calibration gives the real ones)."""
+        return cls(int(width), int(height), width / 2 / math.tan(math.radians(fov_h_deg) / 2),
+                   height / 2 / math.tan(math.radians(fov_v_deg) / 2), (width - 1) / 2, (height - 1) / 2)
+
+    def slopes(self) -> tuple[np.ndarray, np.ndarray]:
+        """``y / x`` of each column's centre ray (width,) and ``z / x`` of each row's (height,), float64."""
+        return (self.cx - np.arange(self.width)) / self.fx, (self.cy - np.arange(self.height)) / self.fy
+
+    def fov_deg(self) -> tuple[float, float]:
+        """The field of view the image spans edge to edge, if centred (degrees)."""
+        return (math.degrees(2 * math.atan(self.width / 2 / self.fx)), math.degrees(2 * math.atan(self.height / 2 / self.fy)))
+
+
+def _bands(centres: np.ndarray, edges: np.ndarray, what: str, pixel: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel ranges of the bands between ``edges`` (n + 1,), as ``(first, end)`` (n,) each.
+
+    ``centres`` (pixels,) and ``edges`` are slopes, decreasing; a pixel's footprint is its
+    centre +- half a ``pixel``.  A band holds every pixel whose footprint meets it: the pixel
+    whose footprint holds an edge belongs to both bands, as the exact camera gives a point on a
+    cell's edge plane to both cells.  ``DepthImageError`` if the image does not reach the outer
+    edges or a band holds no pixel centre."""
+    half = 0.5 * pixel
+    if centres[0] + half < edges[0] - 1e-9 or centres[-1] - half > edges[-1] + 1e-9:
+        raise DepthImageError(f"the image does not cover the camera's {what} field of view "
+                              f"(slopes {centres[0] + half:+.4f}..{centres[-1] - half:+.4f}, the cells need "
+                              f"{edges[0]:+.4f}..{edges[-1]:+.4f})")
+    v, e = -centres, -np.asarray(edges, np.float64)  # increasing
+    inner = np.searchsorted(v, e, side="left")  # first pixel centre at or past each edge
+    if np.any(np.diff(inner) < 1):
+        raise DepthImageError(f"the image is too coarse: some {what} band of the 5x5 grid holds no pixel centre "
+                              f"({np.diff(inner).tolist()} pixels per band)")
+    first = np.searchsorted(v + half, e[:-1], side="right")  # first footprint reaching past the band's start
+    end = np.searchsorted(v - half, e[1:], side="left")  # one past the last footprint starting before its end
+    return first, end
+
+
+class DepthGrid:
+    """Depth image (height, width) -> the 25 depth features (25,), as the env's camera.
+
+    ``intrinsics`` is the image's camera, ``camera`` the env's (:class:`xuav_jax.sim.depth.CameraConfig`:
+    its field of view and range), ``kind`` ``planar`` (z-buffer depth, the default) or ``ray``.
+    The pixel bands are computed once here; a call is ten block minima.
+    """
+
+    def __init__(self, intrinsics: Intrinsics, camera=None, kind: str = "planar"):
+        from xuav_jax.sim import depth
+
+        camera = camera or depth.CameraConfig()
+        if kind not in KINDS:
+            raise DepthImageError(f"depth kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        self.intrinsics, self.camera, self.kind = intrinsics, camera, kind
+        u_edges, w_edges = depth.image_edges(camera, features.GRID_ROWS, features.GRID_COLS)
+        u, w = intrinsics.slopes()
+        self.col_bands = _bands(u, u_edges, "horizontal", 1.0 / intrinsics.fx)
+        self.row_bands = _bands(w, w_edges, "vertical", 1.0 / intrinsics.fy)
+        (c0, c1), (r0, r1) = self.col_bands, self.row_bands
+        self._rows = slice(int(r0[0]), int(r1[-1]))  # the pixels any cell reads
+        self._cols = slice(int(c0[0]), int(c1[-1]))
+        self._row_slices = [slice(int(a - r0[0]), int(b - r0[0])) for a, b in zip(r0, r1)]
+        self._col_slices = [slice(int(a - c0[0]), int(b - c0[0])) for a, b in zip(c0, c1)]
+        self._scale = None
+        if kind == "ray":  # planar = ray distance * cos(angle to the optical axis)
+            uu, ww = u[self._cols][None, :], w[self._rows][:, None]
+            self._scale = (1.0 / np.sqrt(1.0 + uu * uu + ww * ww)).astype(np.float32)
+        self._range = np.float32(camera.depth_range)
+
+    def validate(self, image) -> np.ndarray:
+        """``image`` as an array if it is a float image of this camera's shape without NaN,
+        negative values or all zero; else :class:`DepthImageError` naming what is wrong.  (A
+        cell's closest depth beyond :data:`MAX_FINITE_DEPTH`, millimetres, is refused by
+        :meth:`closest`.)"""
+        image = np.asarray(image)
+        shape = (self.intrinsics.height, self.intrinsics.width)
+        if image.shape != shape:
+            raise DepthImageError(f"the depth image is {' x '.join(map(str, image.shape)) or 'a scalar'}; this camera's "
+                                  f"is {shape[0]} x {shape[1]} (height x width)")
+        if not np.issubdtype(image.dtype, np.floating):
+            hint = " (millimetres? divide by 1000)" if np.issubdtype(image.dtype, np.integer) else ""
+            raise DepthImageError(f"the depth image is {image.dtype}, not float metres{hint}")
+        lo = image.min()  # NaN propagates
+        if np.isnan(lo):
+            raise DepthImageError(f"the depth image has {int(np.isnan(image).sum())} NaN pixels; map unknown pixels to a "
+                                  "depth first (inf: nothing seen, 0: too close)")
+        if lo < 0:
+            raise DepthImageError(f"the depth image has {int((image < 0).sum())} negative pixels (min {lo}); depths are "
+                                  "metres >= 0 (map 'too close' to 0)")
+        if not image.any():
+            raise DepthImageError("the depth image is all zero: an empty or invalid frame")
+        return image
+
+    def closest(self, image) -> np.ndarray:
+        """Closest planar depth per cell (5, 5), metres (inf where the image holds none), checked
+        (:meth:`validate`, and no finite closest depth beyond :data:`MAX_FINITE_DEPTH`)."""
+        image = self.validate(image)
+        sub = image[self._rows, self._cols]
+        if self._scale is not None:
+            sub = sub * self._scale
+        rows = np.stack([sub[r].min(axis=0) for r in self._row_slices])  # (5, cols): contiguous row blocks
+        cells = np.stack([rows[:, c].min(axis=1) for c in self._col_slices], axis=1).astype(np.float32)
+        far = np.max(cells, where=np.isfinite(cells), initial=0.0)  # on the cells' minima: one pass fewer
+        if far > MAX_FINITE_DEPTH:
+            raise DepthImageError(f"the depth image has a finite depth of {far:g}, beyond {MAX_FINITE_DEPTH:g} m: "
+                                  "is it in millimetres? pass metres, inf for no return")
+        return cells
+
+    def __call__(self, image) -> np.ndarray:
+        """The 25 depth features (25,) float32, ``Depth_11 .. Depth_55`` (the env's ``encode_depth``)."""
+        closest = self.closest(image).reshape(-1)
+        r = self._range
+        return np.where(closest <= r, (r - closest) / r, np.float32(0.0)).astype(np.float32)
+
+
+def _wrap(a):
+    """The env's ``wrap_angle`` in float32: to [-pi, pi)."""
+    pi = np.float32(np.pi)
+    return (a + pi) % (np.float32(2) * pi) - pi
+
+
+def state_features(xy, yaw, goal, speed, yaw_rate, goal_distance: float = features.GOAL_DISTANCE) -> np.ndarray:
+    """The four state features (4,) float32 from odometry, as the env's ``observation``.
+
+    ``xy``, ``goal`` (2,) world metres; ``yaw`` heading (rad, counter-clockwise from +x);
+    ``speed`` planar speed (m/s); ``yaw_rate`` (rad/s, counter-clockwise positive).  Returns
+    ``2D Distance`` (over ``goal_distance``), ``Relative Yaw`` (over pi, positive = the goal is
+    to the right), ``Velocity`` (over V_MAX), ``Yaw Rate`` (over OMEGA_MAX, positive = right).
+    """
+    f32 = np.float32
+    xy, goal = np.asarray(xy, f32).reshape(2), np.asarray(goal, f32).reshape(2)
+    d = goal - xy
+    bearing = np.arctan2(d[1], d[0])
+    theta = -_wrap(bearing - f32(yaw))
+    out = np.array([np.sqrt(d[0] * d[0] + d[1] * d[1]) / f32(goal_distance), theta / f32(np.pi),
+                    abs(f32(speed)) / f32(features.V_MAX), -f32(yaw_rate) / f32(features.OMEGA_MAX)], f32)
+    return out
+
+
+def observation(grid: DepthGrid, image, goal, xy, yaw, speed, yaw_rate,
+                goal_distance: float = features.GOAL_DISTANCE) -> np.ndarray:
+    """The 29 features (29,) float32 in :data:`xuav_jax.sim.features.FEATURE_NAMES` order."""
+    return np.concatenate([grid(image), state_features(xy, yaw, goal, speed, yaw_rate, goal_distance)])
