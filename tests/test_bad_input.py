@@ -59,6 +59,9 @@ def files(tmp_path_factory, small_recording):
     (d / "not_a_policy.msgpack").write_bytes(b"\x00garbage")
     (d / "scene_without_obstacles.xml").write_text("<mujoco><worldbody><light/></worldbody></mujoco>")
     (d / "malformed.xml").write_text("<mujoco><worldbody><geom type='box'/></mujoco>")
+    for name, image in {"ok": np.full((36, 64), 8.0), "nan": np.full((36, 64), np.nan), "negative": np.full((36, 64), -1.0),
+                        "zero": np.zeros((36, 64)), "mm": np.full((36, 64), 8000, np.uint16)}.items():
+        np.save(d / f"depth_{name}.npy", image)  # 64 x 36 depth images for python -m xuav_jax.deploy --image
     return d
 
 
@@ -266,6 +269,36 @@ TRUST = [
     (["--env.max_steps", "0"], "max_steps must be >= 1"),
     (["--set", "env.scene=urban"], "env.scene is set by --scenes here"),
 ]
+
+
+_IMAGE = ["--resolution", "64x36", "--goal", "120,0", "--odometry", "0,0,0,3,0", "--image"]
+DEPLOY = [
+    (_IMAGE + ["{files}/depth_nan.npy"], "2304 NaN pixels"),
+    (_IMAGE + ["{files}/depth_negative.npy"], "2304 negative pixels"),
+    (_IMAGE + ["{files}/depth_zero.npy"], "the depth image is all zero"),
+    (_IMAGE + ["{files}/depth_mm.npy"], "uint16, not float metres (millimetres? divide by 1000)"),
+    (_IMAGE + ["{files}/missing.npy"], "does not exist"),
+    (_IMAGE + ["{files}/good.npz"], "is not a .npy array"),
+    (["--image", "{files}/depth_ok.npy", "--goal", "1,2", "--odometry", "0,0,0,3,0"], "is 36 x 64; this camera's is 720 x 1280"),
+    (["--image", "{files}/depth_ok.npy"], "--image needs --goal"),
+    (_IMAGE + ["{files}/depth_ok.npy", "--set", "env.camera.fov_h_deg=100"], "was trained with camera.fov_h_deg 110.0 (here 100.0)"),
+    (["--replay", "{files}/good.npz", "--set", "env.camera.depth_range=30"], "was trained with camera.depth_range 20.0"),
+    (["--replay", "{files}/good.npz", "--env.camera.forward_offset", "0.5"], "was trained with camera.forward_offset 0.2"),
+    (["--replay", "{files}/good.npz", "--set", "env.scene=urban"], "env.scene is set by the recording"),
+    (["--replay", "{files}/good.npz", "--episodes", "9"], "episodes 0..3"),
+    (["--replay", "{files}/truncated.npz"], "not a readable episodes.npz"),
+    (["--replay", "{files}/good.npz", "--out", "/proc/nope/r.json"], "cannot write /proc/nope/r.json"),
+    (["--replay", "{files}/good.npz", "--resolution", "1280x"], "--resolution must be WIDTHxHEIGHT"),
+    (["--replay", "{files}/good.npz", "--intrinsics", "1,2,3"], "--intrinsics must be 4 comma-separated finite numbers"),
+    (["--check", "--scenes", "mars"], "--scenes takes scenes from"),
+    (["--check", "--resolution", "64x36", "--set", "env.camera.fov_v_deg=60"], "was trained with camera.fov_v_deg 70.0"),
+    ([], "one of the arguments --replay --check --image is required"),
+]
+
+
+@pytest.mark.parametrize("argv, message", DEPLOY, ids=[" ".join(a) or "(none)" for a, _ in DEPLOY])
+def test_deploy(argv, message, capsys, files, tmp_path, monkeypatch):
+    assert message in _run("xuav_jax.deploy.__main__", argv, capsys, files, tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize("argv, message", EVAL, ids=[" ".join(a) for a, _ in EVAL])

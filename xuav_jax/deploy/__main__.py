@@ -18,7 +18,7 @@ Three modes:
 
 Odometry is in the env's frame: metres, heading and yaw rate counter-clockwise (radians,
 rad/s), planar speed in m/s.  The policy's card must record this env's camera and goal
-distance (``--set env.camera.fov_h_deg=...`` changes this env's).
+distance (``--env.camera.fov_h_deg V`` or ``--set env.camera.fov_h_deg=V`` changes this env's).
 """
 
 from __future__ import annotations
@@ -32,6 +32,8 @@ from pathlib import Path
 from xuav_jax import cli
 from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
+
+OWN = {"env.scene": "the recording (--replay) or --scenes (--check)", "env.scene_seed": "the recording (--replay)"}
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -59,7 +61,7 @@ def _numbers(count: int, what: str):
 
 
 def build_parser() -> OneLineParser:
-    p = OneLineParser(prog="python -m xuav_jax.deploy", description=__doc__.split("\n\n")[0].strip("`"),
+    p = OneLineParser(prog="python -m xuav_jax.deploy", description="Depth images in, commands and explanations out.",
                       formatter_class=argparse.RawDescriptionHelpFormatter,
                       epilog="\n\n".join(__doc__.split("\n\n")[1:]))
     mode = p.add_mutually_exclusive_group(required=True)
@@ -96,28 +98,19 @@ def build_parser() -> OneLineParser:
     p.add_argument("--seed", type=cli.seed, default=0, help="--check: seed of the flights")
     p.add_argument("--gl", default="egl", help="offscreen OpenGL backend (egl, osmesa)")
     p.add_argument("--quiet", action="store_true", help="no per-frame lines")
-    p.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[], metavar="PATH=VALUE",
-                   help="override env config fields, e.g. --set env.camera.fov_h_deg=100 (every field: python -m "
-                        "xuav_jax.train --help); the policy's card must match")
+    from xuav_jax.config import Config
+
+    cli.add_config_arguments(p, Config(), own=OWN)
     return p
 
 
 def _env_config(args, **fields):
-    """The env config of ``fields`` (a replayed recording's scene) with the ``--set env.*`` overrides;
-    ``UsageError`` for a bad one, or one that changes what ``fields`` fixed."""
-    from xuav_jax import tree
+    """The env config of ``fields`` (a replayed recording's scene) with the command line's
+    ``--set env.*`` and ``--env.*`` settings; ``UsageError`` for a bad one."""
     from xuav_jax.config import Config
     from xuav_jax.sim.env import EnvConfig
 
-    try:
-        root = tree.apply(Config(env=EnvConfig(**fields)), args.overrides, allowed=("env.",))
-        tree.validate(root)
-    except tree.ConfigError as e:
-        raise UsageError(str(e)) from None
-    fixed = [k for k, v in fields.items() if getattr(root.env, k) != v]
-    if fixed:
-        raise UsageError(f"env.{fixed[0]} is set by the recording here")
-    return root.env
+    return cli.configured(args, Config(env=EnvConfig(**fields))).env
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -227,7 +220,7 @@ def _check(args, out, command: str) -> int:
     print(f"check: {episodes} episodes per scene of {', '.join(scenes)}, every {args.every}th pose, "
           f"{intr.width}x{intr.height} depth images ...", file=sys.stderr)
     t0 = time.perf_counter()
-    result = measure(scenes, episodes, args.every, args.seed, intr, path, args.gl,
+    result = measure(scenes, episodes, args.every, args.seed, intr, path, args.gl, env_config=config,
                      progress=None if args.quiet else
                      lambda s, n, total: _progress_line(f"check: {s} pose {n}/{total}", n == total))
     o = result["overall"]

@@ -23,9 +23,12 @@ BARS = {"within_0_1m": 0.99, "vacant_within_10m": 0}
 
 
 def measure(scenes=("suburban", "urban"), episodes: int = 4, every: int = 5, seed: int = 0, intrinsics=None,
-            checkpoint: str | None = None, backend: str = "egl", progress=None) -> dict:
+            checkpoint: str | None = None, backend: str = "egl", progress=None, env_config=None) -> dict:
     """The measurement (JSON-ready): per scene and overall, the share of cells within 0.1 m, the
-    error's p99 and maximum, cells under 10 m read vacant, the worst cells, and timings."""
+    error's p99 and maximum, cells under 10 m read vacant, the worst cells, and timings.
+    ``env_config``: the env's settings (default ``EnvConfig()``), its scene replaced by each of ``scenes``."""
+    import dataclasses
+
     import jax
     import jax.numpy as jnp
 
@@ -33,14 +36,14 @@ def measure(scenes=("suburban", "urban"), episodes: int = 4, every: int = 5, see
     from xuav_jax.deploy.render import DepthRenderer, scene_spec
     from xuav_jax.flight import policy
     from xuav_jax.sim import depth
-    from xuav_jax.sim.env import make_env
+    from xuav_jax.sim.env import EnvConfig, make_env
     from xuav_jax.sim.rollout import run_episodes
 
     intrinsics = intrinsics or Intrinsics.from_fov(1280, 720)
     policy_fn, desc = policy.load("sac", checkpoint)
     per_scene, all_err, all_env, all_img, worst = {}, [], [], [], []
     for scene in scenes:
-        env = make_env(scene)
+        env = make_env(dataclasses.replace(env_config or EnvConfig(), scene=scene))
         cam = env.config.camera
         grid = DepthGrid(intrinsics, cam)
         renderer = DepthRenderer(scene_spec(scene), intrinsics, cam, backend)
