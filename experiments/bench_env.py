@@ -198,7 +198,7 @@ def main(argv=None) -> int:
         print("median env-steps/s: " + "; ".join(f"{c}: " + ", ".join(f"{n}: {v:,.0f}" for n, v in m.items())
                                                  for c, m in med.items()))
     if not args.no_bruteforce:
-        bf = make_env(tree.replace(base, "depth_mode", "bruteforce"))
+        bf = make_env(tree.replace(base, "camera.method", "rays_bruteforce"))
         for n in args.bruteforce_envs:
             r = time_step(bf, n, 1, args.min_seconds, chunk=args.bruteforce_chunk, devices=devices)
             result["bruteforce"].append(r)

@@ -13,6 +13,8 @@ from xuav_jax._quiet import mujoco, ray_geom
 from xuav_jax.scenes.layout import Layout, Primitive
 from xuav_jax.scenes.mjcf import layout_to_xml
 from xuav_jax.sim import depth, features
+from xuav_jax.sim.depth import geometry
+from xuav_jax.sim.depth import tables as tables_mod
 
 CAM = depth.CameraConfig()
 
@@ -26,7 +28,7 @@ def test_component_primitives_match_mjx_ray_geom(kind):
     # Aim roughly at the geom so that about half the rays hit it.
     vec = -pnt / np.linalg.norm(pnt, axis=1, keepdims=True) + rng.normal(0, 0.4, (n, 3))
     vec /= np.linalg.norm(vec, axis=1, keepdims=True)
-    gtype = depth._MJ_TYPE[kind]
+    gtype = geometry._MJ_TYPE[kind]
     ref = jax.jit(jax.vmap(lambda s, p, v: ray_geom(s, p, v, gtype)))(size, pnt, vec)
     ours = depth.RAY_FUNCS[kind]([size[:, i] for i in range(3)], [pnt[:, i] for i in range(3)], [vec[:, i] for i in range(3)])
     ref, ours = np.asarray(ref), np.asarray(ours)
@@ -134,7 +136,7 @@ def test_nearest_obstacle_is_exact(suburban_env):
 
 
 def _six_plane_view(t, rows, cam, rot):
-    """The view test as six planes per strip (the reference form of depth._in_view)."""
+    """The view test as six planes per strip (the reference form of depth.tables._in_view)."""
     planes = jnp.asarray(depth.strip_planes(CAM), jnp.float32)
     normals = planes[..., :3] @ rot.T
     centre, ext = t.pos[rows] - cam, t.extent[rows]
@@ -157,7 +159,7 @@ def test_view_test_and_selection_modes_agree(suburban_env):
         for kind in depth.PRIMITIVE_TYPES:
             t = tables.table(kind)
             rows = t.cells[depth.cell_index(tables, xy)]
-            ok, _ = depth._in_view(t, rows, cam, rot, CAM)
+            ok, _ = tables_mod._in_view(t, rows, cam, rot, CAM)
             np.testing.assert_array_equal(np.asarray(ok), np.asarray(_six_plane_view(t, rows, cam, rot)))
             passed += int(ok.sum())
         (a, ov_a), (b, ov_b) = cast_first(xy, yaw), cast_nearest(xy, yaw)
@@ -169,9 +171,37 @@ def test_view_test_and_selection_modes_agree(suburban_env):
 def test_first_k_takes_passing_rows_in_order_and_overflow_is_flagged(suburban_env):
     ok = jnp.asarray([[True, False, True, True], [False, False, False, False]])
     rows = jnp.asarray([7, 8, 9, 10])
-    np.testing.assert_array_equal(np.asarray(depth._first_k(ok, rows, 2, 99)), [[7, 9], [99, 99]])
+    np.testing.assert_array_equal(np.asarray(tables_mod._first_k(ok, rows, 2, 99)), [[7, 9], [99, 99]])
     # K of one per type: somewhere a strip sees more, and cull says so
     small = suburban_env.tables.replace(k=(1, 1, 1))
     overflowed = [bool(depth.cull(small, jnp.asarray(xy, jnp.float32), jnp.float32(0.3), CAM)[1])
                   for xy in ((0.0, 0.0), (40.0, -30.0), (-60.0, 70.0), (90.0, 10.0))]
     assert any(overflowed)
+
+
+def test_one_camera_object_every_method_and_noise_on_its_own_image(suburban_env):
+    """``Camera``: the brute-force rays equal the culled rays; depth noise perturbs the image of
+    whichever method is chosen (a ray camera is not swapped for the exact one), and a noise
+    setting that changes no pixel gives each method's noiseless grid."""
+    from xuav_jax.sim.disturbances import DepthNoiseConfig
+
+    env = suburban_env
+    rng = np.random.default_rng(3)
+    xy = jnp.asarray(rng.uniform(-60, 60, (6, 2)), jnp.float32)
+    yaw = jnp.asarray(rng.uniform(-np.pi, np.pi, 6), jnp.float32)
+    key = jax.random.PRNGKey(0)
+    cams = {m: depth.Camera(dataclasses.replace(env.config.camera, method=m), env.tables, env.scene_model)
+            for m in depth.METHODS}
+    plain = {m: np.asarray(jax.vmap(lambda p, y, c=c: c.features(p, y)[0])(xy, yaw)) for m, c in cams.items()}
+    np.testing.assert_allclose(plain["rays_bruteforce"], plain["rays"], atol=1e-4)
+    assert np.abs(plain["exact"] - plain["rays"]).max() > 0 and plain["rays"].any()  # two methods, seen obstacles
+    clamp_only = DepthNoiseConfig(max_range=1e3)  # enabled, but changes no pixel within the 20 m range
+    noisy = DepthNoiseConfig(range_noise=0.01, dropout=0.3)
+    for m, c in cams.items():
+        same = np.asarray(jax.vmap(lambda p, y: c.features(p, y, clamp_only, key)[0])(xy, yaw))
+        np.testing.assert_allclose(same, plain[m], atol=1e-5, err_msg=m)
+        changed = np.asarray(jax.vmap(lambda p, y: c.features(p, y, noisy, key)[0])(xy, yaw))
+        assert np.abs(changed - plain[m]).max() > 1e-3, m
+    rays_noisy = np.asarray(jax.vmap(lambda p, y: cams["rays"].features(p, y, noisy, key)[0])(xy, yaw))
+    exact_noisy = np.asarray(jax.vmap(lambda p, y: cams["exact"].features(p, y, noisy, key)[0])(xy, yaw))
+    assert not np.array_equal(rays_noisy, exact_noisy)

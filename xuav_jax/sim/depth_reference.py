@@ -135,10 +135,11 @@ def witness(ref: DenseReference, window, cfg, xy, yaw, cell: int, levels: int = 
     import jax.numpy as jnp
 
     from xuav_jax.sim import depth
+    from xuav_jax.sim.depth import exact
 
     u_all, w_all = depth.image_edges(cfg, 5, 5)
     i, j = divmod(cell, 5)
-    u_hi, u_lo, w_hi, w_lo = u_all[j] + depth._TOL, u_all[j + 1] - depth._TOL, w_all[i] + depth._TOL, w_all[i + 1] - depth._TOL
+    u_hi, u_lo, w_hi, w_lo = u_all[j] + exact._TOL, u_all[j + 1] - exact._TOL, w_all[i] + exact._TOL, w_all[i + 1] - exact._TOL
     u0, u1, w0, w1 = u_all[j], u_all[j + 1], w_all[i], w_all[i + 1]
     xy32, yaw32 = jnp.asarray(xy, jnp.float32), jnp.float32(yaw)
     sub = np.inf

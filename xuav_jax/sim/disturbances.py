@@ -15,9 +15,10 @@ sigma^2).  The wind acts as a horizontal force through quadratic drag on the air
 (``air_density`` rho, ``drag_area`` C_d A), applied to the UAV's slide joints beside its
 motors, which do not know about it: the velocity controller only sees the drift it causes.
 
-**Depth noise** (:class:`DepthNoiseConfig`).  The camera's image is the exact closest depth of
-``noise_rows_per_cell x noise_cols_per_cell`` pixels per grid cell (:func:`xuav_jax.sim.depth.exact_depth_image`);
-each pixel gets range noise growing with the square of its depth (ZED 2-like: sigma = k d^2,
+**Depth noise** (:class:`DepthNoiseConfig`).  The camera's image (``camera.rows_per_cell x
+camera.cols_per_cell`` pixels per grid cell, by whichever method the camera uses:
+:meth:`xuav_jax.sim.depth.Camera.image`; the exact camera's pixels are each the closest depth in
+the pixel); each pixel gets range noise growing with the square of its depth (ZED 2-like: sigma = k d^2,
 k = 0.0033 / m gives 3 cm at 3 m, 0.75 m at 15 m), drops out (reads no depth) with
 probability ``dropout``, and reads vacant beyond ``max_range``; the grid cell takes the
 closest pixel left.  With every setting 0 the env runs the noiseless program unchanged.
@@ -80,10 +81,6 @@ class DepthNoiseConfig:
     """probability that a pixel reports no depth (ZED 2-like: 0.02)"""
     max_range: float = math.inf
     """metres: pixels deeper than this (after noise) read vacant (inf: only the camera's 20 m range)"""
-    noise_rows_per_cell: int = 3
-    """pixel rows per grid row of the noisy image"""
-    noise_cols_per_cell: int = 12
-    """pixel columns per grid column of the noisy image"""
 
     @property
     def enabled(self) -> bool:
@@ -94,7 +91,6 @@ class DepthNoiseConfig:
             (0.0 <= self.range_noise <= 0.05, "range_noise must be in [0, 0.05] 1/m (ZED 2-like: 0.0033)"),
             (0.0 <= self.dropout < 1.0, "dropout must be in [0, 1)"),
             (self.max_range > 0.0, "max_range must be > 0 (metres)"),
-            (self.noise_rows_per_cell >= 1 and self.noise_cols_per_cell >= 1, "noise_rows_per_cell and noise_cols_per_cell must be >= 1"),
         ]
 
 

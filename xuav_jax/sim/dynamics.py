@@ -17,7 +17,6 @@ import jax
 import jax.numpy as jnp
 
 from xuav_jax._quiet import mjx, mujoco
-from xuav_jax.scenes.layout import FLIGHT_ALTITUDE
 from xuav_jax.scenes.uav import (
     MAX_ACCEL,
     MAX_YAW_ACCEL,

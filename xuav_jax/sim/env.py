@@ -70,8 +70,6 @@ class EnvConfig:
     """metres from the start to every goal (paper: 120 m)"""
     substeps: int = 4
     """MJX physics steps per 10 Hz control step"""
-    depth_mode: str = "culled"
-    """'culled' (grid + view-volume culling) or 'bruteforce' (mjx.ray over every geom, the benchmark baseline)"""
     heading_table: int = 1440
     """start headings tabulated for cheap resets (0.25 deg apart)"""
     goal_table: int = 3600
@@ -96,7 +94,6 @@ class EnvConfig:
             (0.0 < self.goal_radius < self.goal_distance, "goal_radius must be in (0, goal_distance)"),
             (0.0 < self.goal_distance < WORKSPACE_HALF, f"goal_distance must be in (0, {WORKSPACE_HALF}) metres"),
             (self.substeps >= 1, "substeps must be >= 1"),
-            (self.depth_mode in ("culled", "bruteforce"), "depth_mode must be 'culled' or 'bruteforce'"),
             (self.heading_table >= 1 and self.goal_table >= 1, "heading_table and goal_table must be >= 1"),
         ]
 
@@ -125,8 +122,7 @@ class NavEnv(Env):
                                          centres=centres)
         self.obstacles = depth.obstacle_arrays(model)
         self._mjx_model, self._data0 = dynamics.physics_model()
-        if config.depth_mode == "bruteforce":
-            self._bruteforce = depth.BruteForce(model)
+        self.camera = depth.Camera(config.camera, self.tables, model)
         self.starts = starts.build_start_tables(
             self.tables, centres, config.starts, config.camera, goal_distance=config.goal_distance,
             goal_radius=config.goal_radius, goal_table=config.goal_table, heading_table=config.heading_table)
@@ -176,18 +172,10 @@ class NavEnv(Env):
 
     # ------------------------------------------------------------------ pieces
     def depth_features(self, xy: jax.Array, yaw: jax.Array, key: jax.Array | None = None):
-        """(25,) depth features at a pose, and the culling overflow flag; with depth noise
-        (``key`` draws it), the grid of a noisy exact image (:mod:`xuav_jax.sim.disturbances`)."""
-        cam, noise = self.config.camera, self.config.depth_noise
-        if noise.enabled and key is not None:
-            rows, cols = features.GRID_ROWS * noise.noise_rows_per_cell, features.GRID_COLS * noise.noise_cols_per_cell
-            image, overflow = depth.exact_depth_image(self.tables, xy, yaw, cam, rows, cols)
-            image = disturbances.noisy_image(key, image, noise, cam.depth_range)
-            return depth.depth_grid(image, cam), overflow
-        if self.config.depth_mode == "bruteforce":
-            dist = self._bruteforce.distances(self.tables.dirs, xy, yaw, cam)
-            return depth.depth_grid(depth.planar_depth(self.tables, dist, cam), cam), jnp.zeros((), jnp.bool_)
-        return depth.grid_features(self.tables, xy, yaw, cam)
+        """(25,) depth features at a pose, and the culling overflow flag, from the env's
+        :class:`~xuav_jax.sim.depth.Camera`; with depth noise (``key`` draws it), the grid of its
+        noisy image (:mod:`xuav_jax.sim.disturbances`)."""
+        return self.camera.features(xy, yaw, self.config.depth_noise, key)
 
     def observation(self, depth_feats, xy, yaw, qvel, goal) -> jax.Array:
         """The 29 features in :data:`xuav_jax.sim.features.FEATURE_NAMES` order."""

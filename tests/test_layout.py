@@ -1,0 +1,56 @@
+"""The package's rooms follow the data flow: no module imports a room above its own (docs/package.md)."""
+
+import ast
+from pathlib import Path
+
+import xuav_jax
+
+ROOT = Path(xuav_jax.__file__).parent
+LEVELS = [
+    ("ground floor", {"errors", "tree", "files", "machine", "parallel", "_quiet", "__init__"}),
+    ("scenes", {"scenes"}),
+    ("sim", {"sim"}),
+    ("sac", {"sac"}),
+    ("flight", {"flight"}),
+    ("explain", {"explain"}),
+    ("report", {"report"}),
+    ("interop and deploy", {"interop", "deploy"}),
+    ("config", {"config"}),
+    ("commands", {"cli", "train", "eval", "release"}),
+]
+COMMANDS = {"__main__", "trust"}  # a room's command modules (python -m xuav_jax.<room>[.trust]) sit on top
+
+
+def level(module: str) -> int:
+    """The level of ``xuav_jax.<module...>`` (its first component; a room's ``__main__`` is a command)."""
+    parts = module.split(".")
+    if parts[-1] in COMMANDS:
+        return len(LEVELS) - 1
+    for i, (_, names) in enumerate(LEVELS):
+        if parts[0] in names:
+            return i
+    raise AssertionError(f"xuav_jax.{module} is in no room of tests/test_layout.py's LEVELS: add it")
+
+
+def imports(path: Path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("xuav_jax"):
+            mods = [node.module] if node.module != "xuav_jax" else [f"xuav_jax.{a.name}" for a in node.names]
+            yield node.lineno, mods
+        elif isinstance(node, ast.Import):
+            yield node.lineno, [a.name for a in node.names if a.name.startswith("xuav_jax.")]
+
+
+def test_no_import_points_up_a_level():
+    bad = []
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT).with_suffix("")
+        module = ".".join(rel.parts)
+        own = level(module)
+        for line, mods in imports(path):
+            for m in mods:
+                target = m.removeprefix("xuav_jax").lstrip(".") or "__init__"
+                if level(target) > own:
+                    bad.append(f"xuav_jax/{rel}.py:{line} ({LEVELS[own][0]}) imports {m} ({LEVELS[level(target)][0]})")
+    assert not bad, "imports that point up a level:\n" + "\n".join(bad)
