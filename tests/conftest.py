@@ -45,6 +45,35 @@ def small_recording(tmp_path_factory):
     return out / "episodes.npz"
 
 
+@pytest.fixture(autouse=True)
+def _commands_in_subprocesses_are_slow(request, monkeypatch):
+    """A test that starts this Python on a command (``python -m ...``, a script) must be marked
+    ``slow``, and a ``slow`` test must start one or be marked ``end_to_end`` (``slow`` is exactly the
+    subprocess, multi-device and end-to-end set that ``make test-fast`` skips)."""
+    import inspect
+    import subprocess
+    import sys
+
+    started = []
+    real_init = subprocess.Popen.__init__
+
+    def init(self, args, *a, **k):
+        argv = [str(x) for x in args] if isinstance(args, (list, tuple)) else str(args).split()
+        caller = next((f.filename for f in inspect.stack()[1:] if "subprocess" not in f.filename), "")
+        by_package = f"{os.sep}xuav_jax{os.sep}" in caller  # e.g. the video backend's probe: not the test's command
+        if argv and not by_package and (argv[0] == sys.executable or argv[0].endswith(("python", "python3"))):
+            started.append(" ".join(argv[:4]))
+        real_init(self, args, *a, **k)
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", init)
+    yield
+    slow = request.node.get_closest_marker("slow") is not None
+    if started and not slow:
+        pytest.fail(f"starts {started[0]!r} in a subprocess but is not marked slow", pytrace=False)
+    if slow and not started and request.node.get_closest_marker("end_to_end") is None:
+        pytest.fail("is marked slow but starts no subprocess: mark it end_to_end too, or drop slow", pytrace=False)
+
+
 def pytest_unconfigure(config):
     """The run's compilation cache goes when the run ends (in the process that made it)."""
     import shutil

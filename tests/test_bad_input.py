@@ -433,6 +433,7 @@ EXPERIMENTS = [
 
 
 @pytest.mark.slow
+@pytest.mark.end_to_end  # experiments/ (research) stays out of the fast set
 @pytest.mark.parametrize("module, argv, message", EXPERIMENTS, ids=[f"{m} {' '.join(a)}" for m, a, _ in EXPERIMENTS])
 def test_experiments(module, argv, message, capsys, files, tmp_path, monkeypatch):
     assert message in _run(module, argv, capsys, files, tmp_path, monkeypatch)

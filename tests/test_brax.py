@@ -9,7 +9,7 @@ import pytest
 
 from xuav_jax.sim.wrappers import brax_compat
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # Brax trainers learning on the env, in-process
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from experiments import crash_report
 from xuav_jax.sim import depth, features
 from xuav_jax.sim.env import CRASH, SUCCESS
 
-pytestmark = pytest.mark.slow  # experiments/ is research: only the slow tests import it
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # a research script end to end at a tiny size (experiments/ stays out of the fast set)
 
 
 def _recording(tmp_path, xy, yaw, speed_feature):

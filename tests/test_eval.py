@@ -79,6 +79,7 @@ def _cli(*args):
     (("--episodes", "0"), "--episodes must be an integer"),
     (("--checkpoint", "/nonexistent/p.msgpack"), "does not exist"),
 ])
+@pytest.mark.slow
 def test_bad_input_one_line_exit_2(args, needle):
     r = _cli(*args)
     assert r.returncode == 2

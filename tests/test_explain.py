@@ -150,6 +150,7 @@ def _explain(*args):
     return subprocess.run([sys.executable, "-m", "xuav_jax.explain", *args], capture_output=True, text=True, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_cli_explains_a_window_and_writes_its_files(recording, tmp_path):
     r = _explain("--recording", str(recording), "--episode", "1", "--window", "3", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
@@ -171,6 +172,7 @@ def test_cli_explains_a_window_and_writes_its_files(recording, tmp_path):
     (("--method", "occlusion", "--reference", "1,2,3"), "needs 29 finite numbers, one per feature"),
     (("--method", "shapley", "--reference", "median"), "--reference must be mean or vacant or 29 comma-separated"),
 ])
+@pytest.mark.slow
 def test_cli_bad_input_one_line_exit_2(recording, args, needle):
     r = _explain("--recording", str(recording), "--no-plots", *args)
     assert r.returncode == 2, r.stdout + r.stderr
@@ -178,6 +180,7 @@ def test_cli_bad_input_one_line_exit_2(recording, args, needle):
     assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
 
 
+@pytest.mark.slow
 def test_recording_flown_by_other_weights_is_refused(recording, tmp_path):
     """Explaining flights with weights that did not fly them would explain actions never taken."""
     with np.load(recording) as z:
@@ -190,6 +193,7 @@ def test_recording_flown_by_other_weights_is_refused(recording, tmp_path):
     assert r.returncode == 2 and "was not flown by the weights" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_cli_method_and_reference_are_recorded(recording, tmp_path):
     r = _explain("--recording", str(recording), "--episode", "1", "--window", "3", "--out", str(tmp_path),
                  "--method", "occlusion", "--reference", "vacant", "--no-plots")
@@ -203,6 +207,7 @@ def test_cli_method_and_reference_are_recorded(recording, tmp_path):
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.slow
 def test_cli_steady_window_names_the_nearest_windows_with_an_action(recording, tmp_path):
     from xuav_jax.explain import distinguishable_windows, nearest_windows
 

@@ -14,7 +14,7 @@ from xuav_jax.explain import trust as T
 from xuav_jax.explain.attribution import METHODS, make_batched_attribution
 from xuav_jax.sim import features
 
-pytestmark = pytest.mark.slow  # experiments/ is research: only the slow tests import it
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # the trust suite end to end on a small recording
 
 ROOT = Path(__file__).resolve().parent.parent
 N = features.NUM_FEATURES

@@ -184,7 +184,6 @@ BAD_CALLS = [
     (lambda e, v: (e.reset(seed=0), e.step(np.array([np.nan, 0.0])))[-1], "actions must be finite"),
     (lambda e, v: (e.reset(seed=0), e.step("fast"))[-1], "actions must be numbers"),
     (lambda e, v: UavNavVectorEnv(0, e.nav), "num_envs must be an integer >= 1"),
-    (lambda e, v: UavNavEnv(e.nav, max_steps=3), "go to make_env"),
 ]
 
 

@@ -99,6 +99,7 @@ def test_policy_picks_the_weights(tmp_path, capsys):
     assert {p.key: p.value for p in onnx.load(str(out)).metadata_props}["source_policy_sha256"] == digest(other)
 
 
+@pytest.mark.slow
 def test_the_package_imports_without_the_interop_packages():
     """``import xuav_jax`` (and the release command, and the interop package) load no gymnasium or onnx."""
     code = ("import sys, xuav_jax, xuav_jax.release, xuav_jax.interop; "

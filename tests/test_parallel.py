@@ -179,6 +179,7 @@ def _cli(*args, env=None):
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_cli_device_errors_exit_2_with_one_line(tmp_path):
     proc = _cli("--devices", "3", "--runs-dir", str(tmp_path))
     assert proc.returncode == 2 and proc.stdout == ""

@@ -16,6 +16,7 @@ def test_seed_lists():
 
 
 @pytest.mark.slow
+@pytest.mark.end_to_end
 def test_seeds_command_trains_scores_and_resumes(tmp_path, capsys):
     """Two seeds of the cpu recipe for a few hundred steps: one program, a row per seed on each
     committed scene, the JSON shape the README's table reads; run again, it trains nothing more

@@ -4,7 +4,7 @@ import pytest
 
 from experiments import scaling
 
-pytestmark = pytest.mark.slow  # experiments/ is research: only the slow tests import it
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # a research script end to end at a tiny size (experiments/ stays out of the fast set)
 
 
 def test_efficiency_is_throughput_over_n_times_one_device():

@@ -85,6 +85,7 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "xuav_jax.scenes", *args], capture_output=True, text=True, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_cli_writes_deterministic_file(tmp_path):
     out = tmp_path / "s.xml"
     r = _cli("--kind", "urban", "--seed", "5", "--out", str(out))
@@ -99,6 +100,7 @@ def test_cli_writes_deterministic_file(tmp_path):
     ("--kind", "urban", "--seed", "1.5", "--out", "x.xml"),
     ("--kind", "urban", "--seed", "1", "--out", "/proc/nope/x.xml"),
 ])
+@pytest.mark.slow
 def test_cli_bad_input_one_line_exit_2(args):
     r = _cli(*args)
     assert r.returncode == 2
@@ -106,6 +108,7 @@ def test_cli_bad_input_one_line_exit_2(args):
     assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
 
 
+@pytest.mark.slow
 def test_check_reports_a_scene_and_rejects_malformed_mjcf(tmp_path):
     ok = _cli("--check", str(scene_path("urban")))
     assert ok.returncode == 0 and "goal bearings" in ok.stdout

@@ -10,7 +10,7 @@ from xuav_jax.flight.policy import load as load_policy_fn
 from xuav_jax.sim import features
 from xuav_jax.sim.env import SUCCESS, TIME_LIMIT
 
-pytestmark = pytest.mark.slow  # experiments/ is research: only the slow tests import it
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # a research script end to end at a tiny size (experiments/ stays out of the fast set)
 
 
 def test_stall_probe_reports_each_timeout_with_its_counterfactual_actions(tmp_path, capsys):

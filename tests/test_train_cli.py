@@ -246,6 +246,7 @@ def test_bad_run_folders_and_checkpoints(tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], (argv, err)
 
 
+@pytest.mark.slow
 def test_help_lists_every_config_field():
     """Each leaf once, by its dotted path and (names being unique in the tree today) its last name,
     with its docstring; preset values where they differ."""

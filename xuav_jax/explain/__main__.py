@@ -26,7 +26,7 @@ from pathlib import Path
 from xuav_jax import cli
 from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
-from xuav_jax.explain.recordings import parse_reference
+from xuav_jax.explain.sources import parse_reference
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
@@ -62,10 +62,10 @@ def build_parser() -> OneLineParser:
 
 def load_recording(args) -> tuple[dict, Path, str]:
     """The recording of ``--recording``/``--scene`` and the policy to explain it with
-    (:func:`xuav_jax.explain.recordings.load`)."""
-    from xuav_jax.explain.recordings import load
+    (:func:`xuav_jax.eval.recording_for`: the default recording is flown again when it is missing or stale)."""
+    from xuav_jax.eval import recording_for
 
-    return load(args.scene, args.recording, args.checkpoint, args.episodes, args.seed, getattr(args, "overrides", []),
+    return recording_for(args.scene, args.recording, args.checkpoint, args.episodes, args.seed, getattr(args, "overrides", []),
                 episode=getattr(args, "episode", None))
 
 

@@ -1,21 +1,25 @@
-"""The recordings explanations read, and the policy that flew them (``explain`` and ``report`` share this).
+"""The recordings explanations read, and the policy that flew them (``explain``, ``report`` and
+the trust suite share this).
 
-:func:`load` returns a scene's evaluation recording and the policy file to explain it with;
-the default recording (``runs/eval/<scene>/episodes.npz``) is re-made, same seed and same
-flights, when it is missing or was flown by other weights than the policy that will explain
-it, while an explicit recording that does not match is an error (its flights cannot be
-reproduced here).  :func:`parse_reference` reads an attribution reference.
+:func:`find` looks up a scene's evaluation recording and the policy file to explain it with, and
+says why it cannot be used as it is (missing, or flown by other weights); an explicit recording
+that does not match is an error (its flights cannot be reproduced here).  Nothing here prints or
+flies: the commands re-make a default recording (:func:`xuav_jax.eval.recording_for`).
+:func:`parse_reference` reads an attribution reference.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from xuav_jax.cli import UsageError, writable_folder
+from xuav_jax.errors import UsageError
 from xuav_jax.explain.attribution import REFERENCES
+from xuav_jax.flight.recording import RecordingError
+
+DEFAULT_FOLDER = Path("runs") / "eval"
+"""default recordings: ``runs/eval/<scene>/episodes.npz`` (what ``python -m xuav_jax.eval`` writes)"""
 
 
 def parse_reference(text: str, rec: dict) -> np.ndarray:
@@ -35,23 +39,12 @@ def parse_reference(text: str, rec: dict) -> np.ndarray:
         raise UsageError(f"--reference: {e}") from None
 
 
-def _simulate(scene: str, episodes: int, seed: int, overrides, path: Path, checkpoint: str | None) -> None:
-    from xuav_jax import cli, tree
-    from xuav_jax.config import Config
-    from xuav_jax.flight.table import evaluate
-    from xuav_jax.sim.env import EnvConfig
-
-    config = tree.apply(Config(env=EnvConfig(scene=scene)), overrides, allowed=("env.",)).env
-    cli.remove_stale_temps(path)
-    evaluate(config, episodes, seed, "sac", checkpoint, path.parent, quiet=True, plot=False)
-
-
 def _read(path: Path) -> dict:
     from xuav_jax.flight import recording
 
     rec = recording.read(path)
     if str(rec.get("policy", "sac")) != "sac":
-        raise UsageError(f"recording {path} is of the {rec['policy']} policy; explanations need the SAC policy")
+        raise RecordingError(f"recording {path} is of the {rec['policy']} policy; explanations need the SAC policy")
     return rec
 
 
@@ -70,28 +63,33 @@ def _flown_by(rec: dict, checkpoint: str) -> bool:
     return Path(checkpoint).exists() and str(rec.get("checkpoint_sha256", "")) == digest(checkpoint)
 
 
-def load(scene: str, recording: str | None = None, checkpoint: str | None = None, episodes: int = 100, seed: int = 0,
-         overrides=(), episode: int | None = None) -> tuple[dict, Path, str]:
-    """``(recording, its path, the policy file to explain it with)``; see the module docstring."""
+def default_path(scene: str) -> Path:
+    """Where ``python -m xuav_jax.eval --scene <scene>`` writes its recording by default."""
+    return DEFAULT_FOLDER / scene / "episodes.npz"
+
+
+def find(scene: str, recording: str | None = None, checkpoint: str | None = None) -> tuple[dict | None, Path, str, str]:
+    """``(recording or None, its path, the policy file to explain it with, why it must be re-flown)``.
+
+    The reason is "" when the recording can be used, else "missing" or "other weights" (only for
+    the default recording; an explicit one that is missing or does not match raises)."""
     if checkpoint and not Path(checkpoint).exists():
         raise UsageError(f"checkpoint {checkpoint} does not exist")
-    path = Path(recording) if recording else Path("runs") / "eval" / scene / "episodes.npz"
-    what = "" if episode is None else f" to re-simulate episode {episode}"
+    path = Path(recording) if recording else default_path(scene)
     if not path.exists():
         if recording:
-            raise UsageError(f"recording {path} does not exist")
-        writable_folder(path.parent)  # before the evaluation is flown
-        print(f"no recording at {path}: re-running the evaluation ({episodes} episodes, seed {seed}){what} ...", file=sys.stderr)
-        _simulate(scene, episodes, seed, overrides, path, checkpoint)
+            raise RecordingError(f"recording {path} does not exist")
+        return None, path, _checkpoint(checkpoint, None), "missing"
     rec = _read(path)
     chosen = _checkpoint(checkpoint, rec)
     if not _flown_by(rec, chosen):
         if recording:
-            raise UsageError(f"recording {path} was not flown by the weights in {chosen}; "
-                             "re-run python -m xuav_jax.eval with them, or pass the --checkpoint that flew it")
-        writable_folder(path.parent)
-        print(f"the recording at {path} was flown by other weights than {chosen}: re-running the evaluation "
-              f"({episodes} episodes, seed {seed}) ...", file=sys.stderr)
-        _simulate(scene, episodes, seed, overrides, path, chosen)
-        rec = _read(path)
-    return rec, path, chosen
+            raise RecordingError(f"recording {path} was not flown by the weights in {chosen}; "
+                                 "re-run python -m xuav_jax.eval with them, or pass the --checkpoint that flew it")
+        return rec, path, chosen, "other weights"
+    return rec, path, chosen, ""
+
+
+def read(path: Path) -> dict:
+    """A recording explanations can read (of the SAC policy); ``RecordingError`` otherwise."""
+    return _read(path)

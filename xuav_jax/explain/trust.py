@@ -709,14 +709,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def load_recordings(args) -> tuple[dict, str]:
     """``{scene: recording}`` and the checkpoint that flew them (the explain CLI's loader)."""
-    from xuav_jax.explain.recordings import load
+    from xuav_jax.eval import recording_for
 
     if args.recordings is not None and len(args.recordings) != len(args.scenes):
         raise UsageError(f"--recordings needs one file per scene ({len(args.scenes)}), got {len(args.recordings)}")
     recs, checkpoint = {}, None
     for i, scene in enumerate(args.scenes):
-        rec, _, checkpoint = load(scene, args.recordings[i] if args.recordings else None, args.checkpoint or checkpoint,
-                                  overrides=args.overrides)
+        rec, _, checkpoint = recording_for(scene, args.recordings[i] if args.recordings else None, args.checkpoint or checkpoint,
+                                           overrides=args.overrides)
         recs[scene] = {k: rec[k] for k in ("obs", "action", "length", "xy", "yaw")}
         recs[scene]["scene_seed"] = None if int(rec.get("scene_seed", -1)) < 0 else int(rec["scene_seed"])
     return recs, checkpoint

@@ -122,7 +122,7 @@ def plot_topview(model, rec: dict, path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from xuav_jax.report.topview import draw_obstacles
+    from xuav_jax.flight.topview import draw_obstacles
 
     colours = {"success": "#1565c0", "crash": "#d32f2f", "time_limit": "#ff8f00", "out_of_bounds": "#6a1b9a"}
     fig, ax = plt.subplots(figsize=(8, 8))

@@ -58,7 +58,7 @@ from gymnasium.vector.utils import batch_space
 
 from xuav_jax.errors import UserError
 from xuav_jax.sim import features
-from xuav_jax.sim.env import OUTCOMES, TIME_LIMIT, NavEnv, make_env
+from xuav_jax.sim.env import OUTCOMES, TIME_LIMIT, EnvConfig, NavEnv, make_env
 
 MAX_SEED = 2**32 - 1
 """seeds are ``jax.random.PRNGKey`` seeds, as every command's ``--seed``: 0 .. 2**32 - 1"""
@@ -100,12 +100,9 @@ def episode_keys(seed: int, num_episodes: int) -> jax.Array:
     return jax.random.split(jax.random.PRNGKey(_seed(seed)), int(num_episodes))
 
 
-def _nav_env(env, overrides: dict) -> NavEnv:
-    if isinstance(env, NavEnv):
-        if overrides:
-            raise GymnasiumError(f"settings ({', '.join(sorted(overrides))}) go to make_env, not to an env already made")
-        return env
-    return make_env(env, **overrides)
+def _nav_env(env) -> NavEnv:
+    """``env`` as a :class:`NavEnv`: itself, or ``make_env`` of a scene kind or an ``EnvConfig``."""
+    return env if isinstance(env, NavEnv) else make_env(env)
 
 
 def _where(mask, a, b):
@@ -161,15 +158,15 @@ class UavNavEnv(gymnasium.Env):
     """One UAV of :class:`xuav_jax.sim.env.NavEnv` as a ``gymnasium.Env`` (numpy in and out).
 
     ``env``: a scene kind (``"suburban"``, ``"urban"``), an :class:`xuav_jax.sim.env.EnvConfig`
-    or a built ``NavEnv`` (shares its tables and compiled programs); ``overrides`` go to
-    :func:`xuav_jax.sim.env.make_env` (e.g. ``max_steps=300``).  Seeds and episodes: the
+    (settings by path: ``tree.replace(EnvConfig(), "max_steps", 300)``) or a built ``NavEnv``
+    (shares its tables and compiled programs).  Seeds and episodes: the
     module docstring.  Stepping after ``terminated`` or ``truncated`` raises :class:`ResetNeeded`.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, env: NavEnv | str = "suburban", **overrides):
-        self.nav = _nav_env(env, overrides)
+    def __init__(self, env: NavEnv | EnvConfig | str = "suburban"):
+        self.nav = _nav_env(env)
         self.observation_space = observation_space()
         self.action_space = action_space()
         self._reset_fn, self._step_fn = _single_programs(self.nav)
@@ -218,7 +215,7 @@ class UavNavVectorEnv(VectorEnv):
     """``num_envs`` UAVs of one :class:`xuav_jax.sim.env.NavEnv` as a ``gymnasium.vector.VectorEnv``.
 
     Each ``step`` is one jitted, vmapped program over all sub-envs (numpy in and out);
-    autoreset is ``NEXT_STEP`` (module docstring).  ``env`` and ``overrides`` as
+    autoreset is ``NEXT_STEP`` (module docstring).  ``env`` as
     :class:`UavNavEnv`.  ``info["outcome"]`` (N,) names each sub-env's outcome (``"running"``
     until its episode ends), ``info["step"]`` (N,) its episode's step count; each key has its
     ``_key`` mask (all True), Gymnasium's vector info convention.
@@ -226,11 +223,11 @@ class UavNavVectorEnv(VectorEnv):
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, env: NavEnv | str = "suburban", **overrides):
+    def __init__(self, num_envs: int, env: NavEnv | EnvConfig | str = "suburban"):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise GymnasiumError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.num_envs = int(num_envs)
-        self.nav = _nav_env(env, overrides)
+        self.nav = _nav_env(env)
         self.single_observation_space = observation_space()
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

@@ -93,9 +93,9 @@ def _make(path: Path) -> Path:
 
 def _load(args):
     """``(rec, recording path, checkpoint)`` as ``python -m xuav_jax.explain`` loads them."""
-    from xuav_jax.explain.recordings import load
+    from xuav_jax.eval import recording_for
 
-    return load(args.scene, args.recording, args.checkpoint, args.episodes, args.seed, args.overrides)
+    return recording_for(args.scene, args.recording, args.checkpoint, args.episodes, args.seed, args.overrides)
 
 
 def _policy(checkpoint: str):
@@ -175,7 +175,7 @@ def _run(args) -> int:
     policy_fn, _ = _policy(checkpoint)
 
     from xuav_jax.explain.attribution import get_method
-    from xuav_jax.explain.recordings import parse_reference
+    from xuav_jax.explain.sources import parse_reference
     from xuav_jax.report.data import explain_episodes
     from xuav_jax.scenes.loading import load_model
 

@@ -152,7 +152,7 @@ def obstacles(model) -> list[Obstacle]:
 
 
 def footprints(obs: list[Obstacle], altitude: float) -> list[dict]:
-    """Top-view shapes, by :func:`xuav_jax.report.topview.draw_obstacles`'s rules: dark if the obstacle
+    """Top-view shapes, by :func:`xuav_jax.flight.topview.draw_obstacles`'s rules: dark if the obstacle
     reaches the flight level (a hazard), light if below; canopies cut at the flight level."""
     out = []
     for o in obs:
