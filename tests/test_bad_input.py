@@ -166,6 +166,7 @@ EXPLAIN = [
     (["--recording", "{files}/good.npz", "--window-size", "1"], "--window-size must be an integer >= 2"),
     (["--recording", "{files}/good.npz", "--method", "lime"], "invalid choice"),
     (["--recording", "{files}/good.npz", "--reference", "1,2,3"], "29"),
+    (["--recording", "{files}/good.npz", "--method", "shapley", "--reference", "median"], "--reference must be mean or vacant"),
     (["--recording", "{files}/good.npz", "--checkpoint", "/nonexistent/p.msgpack"], "does not exist"),
     (["--recording", "{files}/missing.npz"], "does not exist"),
     (["--recording", "{files}/empty.npz"], "not a readable episodes.npz (empty)"),
@@ -216,6 +217,7 @@ REPORT = [
 SCENES = [
     (["--kind", "forest", "--out", "x.xml"], "invalid choice"),
     (["--kind", "urban", "--seed", "-1", "--out", "x.xml"], "seed must be an integer"),
+    (["--kind", "urban", "--seed", "1.5", "--out", "x.xml"], "seed must be an integer"),
     (["--kind", "urban"], "--kind and --out are required"),
     (["--kind", "urban", "--out", "/proc/nope/x.xml"], "cannot write /proc/nope/x.xml"),
     (["--kind", "urban", "--seed", "4294967296", "--out", "x.xml"], "seed must be an integer in [0, 4294967295]"),
@@ -437,3 +439,23 @@ EXPERIMENTS = [
 @pytest.mark.parametrize("module, argv, message", EXPERIMENTS, ids=[f"{m} {' '.join(a)}" for m, a, _ in EXPERIMENTS])
 def test_experiments(module, argv, message, capsys, files, tmp_path, monkeypatch):
     assert message in _run(module, argv, capsys, files, tmp_path, monkeypatch)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("module, argv", [
+    ("xuav_jax.eval", ["--scene", "mars"]),
+    ("xuav_jax.explain", ["--episode", "-1"]),
+    ("xuav_jax.report", ["--episodes", "0"]),
+    ("xuav_jax.scenes", ["--kind", "forest", "--out", "x.xml"]),
+    ("xuav_jax.train", ["--total-env-steps", "-1"]),
+    ("xuav_jax.release", ["seeds", "--seeds", "3-1"]),
+])
+def test_the_commands_as_programs(module, argv, tmp_path):
+    """The tables above call each command's ``main``; ``python -m`` gives the same one line and exit 2."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", module, *argv], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
+    assert not list(tmp_path.iterdir()), "a bad call created a file"

@@ -72,16 +72,3 @@ def test_straight_baseline_flies_straight(straight_runs):
 
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "xuav_jax.eval", *args], capture_output=True, text=True, cwd=ROOT)
-
-
-@pytest.mark.parametrize("args, needle", [
-    (("--scene", "forest"), "invalid choice"),
-    (("--episodes", "0"), "--episodes must be an integer"),
-    (("--checkpoint", "/nonexistent/p.msgpack"), "does not exist"),
-])
-@pytest.mark.slow
-def test_bad_input_one_line_exit_2(args, needle):
-    r = _cli(*args)
-    assert r.returncode == 2
-    assert needle in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr

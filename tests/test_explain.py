@@ -163,23 +163,6 @@ def test_cli_explains_a_window_and_writes_its_files(recording, tmp_path):
         assert (tmp_path / name).stat().st_size > 1000
 
 
-@pytest.mark.parametrize("args, needle", [
-    (("--episode", "9"), "episodes 0..3"),
-    (("--episode", "0", "--window", "100000"), "valid --window is 0.."),
-    (("--window-size", "1"), "--window-size must be an integer >= 2"),
-    (("--checkpoint", "/nonexistent/p.msgpack"), "does not exist"),
-    (("--method", "lime"), "invalid choice: 'lime' (choose from 'gradient', 'gradient_x_input'"),
-    (("--method", "occlusion", "--reference", "1,2,3"), "needs 29 finite numbers, one per feature"),
-    (("--method", "shapley", "--reference", "median"), "--reference must be mean or vacant or 29 comma-separated"),
-])
-@pytest.mark.slow
-def test_cli_bad_input_one_line_exit_2(recording, args, needle):
-    r = _explain("--recording", str(recording), "--no-plots", *args)
-    assert r.returncode == 2, r.stdout + r.stderr
-    assert needle in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
-
-
 @pytest.mark.slow
 def test_recording_flown_by_other_weights_is_refused(recording, tmp_path):
     """Explaining flights with weights that did not fly them would explain actions never taken."""

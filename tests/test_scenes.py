@@ -94,20 +94,6 @@ def test_cli_writes_deterministic_file(tmp_path):
     assert "Failed to import" not in r.stdout + r.stderr
 
 
-@pytest.mark.parametrize("args", [
-    ("--kind", "forest", "--seed", "1", "--out", "x.xml"),
-    ("--kind", "urban", "--seed", "-1", "--out", "x.xml"),
-    ("--kind", "urban", "--seed", "1.5", "--out", "x.xml"),
-    ("--kind", "urban", "--seed", "1", "--out", "/proc/nope/x.xml"),
-])
-@pytest.mark.slow
-def test_cli_bad_input_one_line_exit_2(args):
-    r = _cli(*args)
-    assert r.returncode == 2
-    assert "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
-
-
 @pytest.mark.slow
 def test_check_reports_a_scene_and_rejects_malformed_mjcf(tmp_path):
     ok = _cli("--check", str(scene_path("urban")))
