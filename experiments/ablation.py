@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -181,7 +182,7 @@ def main(argv=None) -> int:
             runs[-1]["generalisation"] = json.loads((runs_dir / name / "generalisation.json").read_text())
         print(f"[{name}] final {r['final_success_rate']}, best eval {runs[-1]['best_eval_success']}, "
               f"{runs[-1]['env_steps_per_s']} env-steps/s {runs[-1].get('generalisation', '')}", flush=True)
-    result = {"command": "python -m experiments.ablation " + " ".join(argv if argv is not None else sys.argv[1:]),
+    result = {"command": portable_command("experiments.ablation", sys.argv[1:] if argv is None else argv),
               "preset": args.preset, "budget_s": args.budget_s, "seed": args.seed, "runs": runs}
     out.write_text(json.dumps(result, indent=2) + "\n")
     _plot(runs, out.with_suffix(".png"), f"ablation on the {args.preset} preset, {args.budget_s:.0f} s each, seed {args.seed}")

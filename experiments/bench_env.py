@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from xuav_jax import cli, tree
+from xuav_jax.files import portable_command
 from xuav_jax.parallel import REPLICATED, SPLIT, DataParallel, DeviceError, device_mesh
 from xuav_jax.sim import depth
 from xuav_jax.sim.env import EnvConfig, make_env
@@ -174,7 +175,7 @@ def main(argv=None) -> int:
                 "bruteforce_chunk": None if args.no_bruteforce else args.bruteforce_chunk,
                 "devices": devices, "jax": jax.__version__}
     print(f"device: {device}\nsettings: {settings}")
-    result = {"command": "python -m experiments.bench_env " + " ".join(argv if argv is not None else sys.argv[1:]),
+    result = {"command": portable_command("experiments.bench_env", sys.argv[1:] if argv is None else argv),
               "device": device, "settings": settings, "culled": [], "cameras": {c: [] for c in cameras}, "bruteforce": []}
     compiled = {}
     for n in args.envs:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from xuav_jax import cli
+from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -74,7 +75,7 @@ def main(argv=None) -> int:
     t_plot = time.perf_counter() - tp
     med = lambda x: float(np.median(x) * 1e3)  # noqa: E731
     result = {
-        "command": "python -m experiments.bench_explain " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": portable_command("experiments.bench_explain", sys.argv[1:] if argv is None else argv),
         "device": f"{jax.devices()[0].platform} ({platform.processor() or platform.machine()})",
         "policy": desc, "repeats": args.repeats,
         "attribution_and_text_ms": med(t_text),

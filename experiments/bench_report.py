@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from xuav_jax.explain.attribution import DEFAULT_METHOD
+from xuav_jax.files import portable_command
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "experiments" / "results"
@@ -152,7 +153,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=str(RESULTS / "bench_report.json"), help="result JSON path")
     args = p.parse_args(argv)
     py = sys.executable
-    result = {"command": "python -m experiments.bench_report " + " ".join(argv if argv is not None else sys.argv[1:]),
+    result = {"command": portable_command("experiments.bench_report", sys.argv[1:] if argv is None else argv),
               "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared)", "date": time.strftime("%Y-%m-%d"),
               "targets": {"page_mb": 20, "open_s": 2.0, "frame_ms": 100, "video_500_steps_s": 60}, "pages": {},
               "load_average_1min_at_start": round(os.getloadavg()[0], 2),

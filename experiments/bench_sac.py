@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -45,7 +46,7 @@ def main(argv=None) -> int:
     sac = PRESETS["cpu"].sac  # the networks the timed updates train, as the preset sets them
     nets = ", ".join(f"{k} {getattr(sac, k)}" for k in ("actor_hidden", "critic_hidden", "num_critics", "critic_layer_norm")
                      if hasattr(sac, k))
-    out = {"command": "python -m experiments.bench_sac " + " ".join(argv if argv is not None else sys.argv[1:]),
+    out = {"command": portable_command("experiments.bench_sac", sys.argv[1:] if argv is None else argv),
            "device": f"{dev.platform}: {dev.device_kind}", "networks": nets + " (the cpu preset)",
            "settings": {"scene": "suburban", "num_envs": args.num_envs, "updates_per_iteration": args.updates,
                         "iterations_per_call": 10, "timed_calls": args.calls, "jax": jax.__version__},

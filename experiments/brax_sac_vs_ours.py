@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -82,7 +83,7 @@ def main(argv=None) -> int:
     final = success_rate(env, lambda obs: policy(obs, key)[0], 100, jax.random.PRNGKey(7))
     dev = jax.devices()[0]
     result = {
-        "command": "python -m experiments.brax_sac_vs_ours " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": portable_command("experiments.brax_sac_vs_ours", sys.argv[1:] if argv is None else argv),
         "device": f"{dev.platform}: {dev.device_kind}",
         "budget_s": budget,
         "brax": {"config": BRAX_TUNED, "num_timesteps": steps, "wall_clock_s": seconds,

@@ -43,6 +43,7 @@ import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
+from xuav_jax.files import portable_command  # noqa: E402
 from xuav_jax.sim.depth_reference import DenseReference, camera_world, compare, feature_depths, witness  # noqa: E402,F401
 
 
@@ -167,7 +168,7 @@ def main(argv=None) -> int:
     if args.poses < 1 or args.episodes < 1 or args.finer < 1:
         p.error("--poses, --episodes and --finer must be >= 1")
     scenes = [s for s in args.scenes.split(",") if s]
-    result = {"command": "python -m experiments.depth_fidelity " + " ".join(argv if argv is not None else sys.argv[1:]),
+    result = {"command": portable_command("experiments.depth_fidelity", sys.argv[1:] if argv is None else argv),
               "reference": f"mujoco.mj_multiRay, {args.ref_cols} x {args.ref_rows} rays at pixel centres, float64",
               "agreement": "a cell agrees when both are vacant or both occupied within 0.1 m",
               "scenes": {}}

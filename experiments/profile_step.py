@@ -36,6 +36,7 @@ import jax.numpy as jnp
 
 from experiments.bench_env import _ints, time_step
 from xuav_jax import cli, tree
+from xuav_jax.files import portable_command
 from xuav_jax.scenes.layout import WORKSPACE_HALF
 from xuav_jax.sim import depth
 from xuav_jax.sim.env import EnvConfig, make_env
@@ -170,7 +171,7 @@ def main(argv=None) -> int:
             e = make_env(tree.replace(env.config, "camera", dataclasses.replace(cam, selection=m, col_groups=g)))
             strip_envs[(g, m)] = e
             print(f"col_groups {g}, {m}: K per type {e.tables.k}", flush=True)
-    result = {"command": "python -m experiments.profile_step " + " ".join(argv if argv is not None else sys.argv[1:]),
+    result = {"command": portable_command("experiments.profile_step", sys.argv[1:] if argv is None else argv),
               "device": device, "jax": jax.__version__, "scene": args.scene, "camera": cam.method, "rays": cam.num_rays,
               "k_per_type": dict(zip(depth.PRIMITIVE_TYPES, env.tables.k)),
               "candidates_per_type": dict(zip(depth.PRIMITIVE_TYPES, (int(env.tables.table(t).cells.shape[1])

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ROWS = [(scene, seed) for scene in ("suburban", "urban") for seed in (None, 1, 2, 3)]
@@ -109,7 +110,7 @@ def _write(out: Path, args, done: list, seconds: float) -> None:
     from xuav_jax.sac.checkpoint import atomic_write_bytes
 
     dev = jax.devices()[0]
-    payload = {"command": "python -m experiments.robustness " + " ".join(sys.argv[1:]), "device": f"{dev.platform}: {dev.device_kind}",
+    payload = {"command": portable_command("experiments.robustness", sys.argv[1:]), "device": f"{dev.platform}: {dev.device_kind}",
                "episodes": args.episodes, "gust_ratio": args.gust_ratio, "noise_levels": {k: NOISE[k] for k in args.noise},
                "wall_clock_s": round(seconds, 1), "results": done}
     atomic_write_bytes(out, (json.dumps(payload, indent=1) + "\n").encode())

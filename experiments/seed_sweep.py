@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
 KEEP = ("policy.msgpack", "policy.json", "result.json", "evals.json", "progress.csv")
@@ -97,7 +98,7 @@ def main(argv=None) -> int:
                     shutil.copy2(run / name, dest / name)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    summary = {"command": "python -m experiments.seed_sweep " + " ".join(original),
+    summary = {"command": portable_command("experiments.seed_sweep", original),
                "wall_clock_s": round(time.perf_counter() - t0, 1), "runs": rows}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(summary, indent=2) + "\n")

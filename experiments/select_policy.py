@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+from xuav_jax.files import portable_command
+
 RESULTS = Path(__file__).resolve().parent / "results"
 REPORTED_SEEDS = {1, 2, 3}  # experiments.eval_all's unseen layouts
 
@@ -65,7 +67,7 @@ def main(argv=None) -> int:
         print(f"{path}: {rates} mean {100 * mean:.1f}% {total}", flush=True)
     best = max(scores, key=lambda s: s["mean"])
     Path(args.out).write_text(json.dumps({
-        "command": "python -m experiments.select_policy " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": portable_command("experiments.select_policy", sys.argv[1:] if argv is None else argv),
         "validation": {"scene": "suburban", "seeds": seeds, "episodes": args.episodes, "seed": 0,
                        "overrides": args.overrides},
         "candidates": scores, "chosen": best["policy"]}, indent=2) + "\n")

@@ -17,6 +17,7 @@ from pathlib import Path
 import jax
 
 from xuav_jax import cli
+from xuav_jax.files import portable_command
 from xuav_jax.flight.baselines import straight_policy
 from xuav_jax.sim.env import make_env
 from xuav_jax.sim.rollout import outcome_counts, run_episodes
@@ -32,7 +33,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
-    result = {"command": "python -m experiments.straight_baseline " + " ".join(argv or sys.argv[1:]),
+    result = {"command": portable_command("experiments.straight_baseline", argv or sys.argv[1:]),
               "device": f"{jax.devices()[0].device_kind} ({platform.processor() or platform.machine()})",
               "episodes": args.episodes, "seed": args.seed, "scenes": {}}
     for scene in ("suburban", "urban"):

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from xuav_jax import cli
+from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -125,7 +126,7 @@ def run(args) -> int:
               f"{consecutive:.2f}, noise Jaccard {row['jaccard_noise_1pct']:.2f}, {row['ms_per_window']:.2f} ms "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
     dev = jax.devices()[0]
-    payload = {"command": "python -m experiments.window_ablation " + " ".join(sys.argv[1:]), "device": f"{dev.platform}: {dev.device_kind}",
+    payload = {"command": portable_command("experiments.window_ablation", sys.argv[1:]), "device": f"{dev.platform}: {dev.device_kind}",
                "policy": desc, "method": args.method, "reference": args.reference, "rows": rows}
     out.write_text(json.dumps(payload, indent=1) + "\n")
     _plot(rows, out.with_suffix(".png"), f"{args.method}@{args.reference}")

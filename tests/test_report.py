@@ -118,6 +118,7 @@ def test_glb_holds_the_mjcf_obstacles_and_every_flight(recording, outputs):
     assert scene.bounds[1][1] == pytest.approx(max(p[2] + e[2] for _, p, e, _ in names.values()), abs=1e-3)
 
 
+@pytest.mark.slow
 def test_video_of_a_few_steps(recording, tmp_path):
     import imageio_ffmpeg
 

@@ -228,12 +228,23 @@ def configured(args, base):
     return config
 
 
+def command(module: str, args) -> str:
+    """The command that ran, as a result records it: ``python -m <module> ...`` with the parsed
+    ``args``' arguments, every absolute path in its portable form (:func:`xuav_jax.files.portable_command`)."""
+    from xuav_jax.files import portable_command
+
+    return portable_command(module, getattr(args, "command_line", sys.argv[1:]))
+
+
 def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
-    """Parse ``argv`` and call ``run(args)``; every user error becomes one line and exit 2."""
+    """Parse ``argv`` and call ``run(args)``; every user error becomes one line and exit 2.
+    ``args.command_line`` holds the arguments as given (for :func:`command`)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:  # --help (0) or OneLineParser.error (2), already printed
         return int(e.code or 0)
+    args.command_line = argv
     try:
         return run(args)
     except UserError as e:

@@ -1,4 +1,4 @@
-"""Whole-or-absent files: the one atomic writer every command uses.
+"""Whole-or-absent files: the one atomic writer every command uses; the portable names results record.
 
 ``atomic_write_bytes`` writes to a temporary file in the target's folder (``.<name>.*.tmp``),
 fsyncs it, gives it the usual mode (``0o666`` less the umask, 0644 by default) and
@@ -35,3 +35,73 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+# ----------------------------------------------------------------------------- names a result records
+
+PACKAGE = Path(__file__).resolve().parent
+"""this installation's package folder (``.../xuav_jax``), wherever it is installed"""
+
+
+def _inside(path: Path, folder: Path) -> Path | None:
+    try:
+        return path.relative_to(folder)
+    except ValueError:
+        return None
+
+
+def portable(path: str | os.PathLike) -> str:
+    """The name of ``path`` a result records, one another machine can use (``/`` separators).
+
+    A file of the package is named from the package, ``xuav_jax/assets/policies/suburban_sac.msgpack``,
+    wherever the package is installed (a checkout or ``site-packages``); a file under the
+    working folder (the project the commands run in) relative to it, ``runs/eval/urban/episodes.npz``;
+    a relative path outside it stays as given (``../other/runs/x``).  Only an absolute path
+    outside both keeps its machine's name: there is no portable one (a policy is also named by
+    its SHA-256).  :func:`locate` turns a recorded name back into a file."""
+    given = Path(path)
+    absolute = Path(os.path.abspath(given))
+    for candidate in (absolute, absolute.resolve()):
+        rel = _inside(candidate, PACKAGE)
+        if rel is not None:
+            return (Path(PACKAGE.name) / rel).as_posix()
+    for cwd in (Path.cwd(), Path.cwd().resolve()):
+        rel = _inside(absolute, cwd)
+        if rel is not None:
+            return rel.as_posix() or "."
+    return Path(os.path.normpath(given)).as_posix()
+
+
+def locate(name: str | os.PathLike) -> Path:
+    """The file a recorded name means here: the name itself where it exists (absolute, or relative
+    to the working folder); else a package name (``xuav_jax/...``, also inside an old absolute
+    path such as ``/work/main/xuav_jax/assets/...``, or the pre-package ``assets/policies/...``)
+    in this installation's package; else the name unchanged (which does not exist)."""
+    path = Path(name)
+    if path.exists():
+        return path
+    parts = path.parts
+    tail = None
+    if PACKAGE.name in parts:
+        tail = parts[len(parts) - 1 - parts[::-1].index(PACKAGE.name) + 1:]
+    elif "assets" in parts:  # records written before the assets moved into the package
+        tail = parts[parts.index("assets"):]
+    if tail:
+        candidate = PACKAGE.joinpath(*tail)
+        if candidate.exists():
+            return candidate
+    return path
+
+
+def portable_command(module: str, argv) -> str:
+    """``python -m <module> <argv>`` as another machine can run it: shell-quoted, every absolute
+    path argument (``/x/y``, ``--out=/x/y``) in its :func:`portable` form."""
+    import shlex
+
+    def arg(text: str) -> str:
+        key, eq, value = text.partition("=")
+        if text.startswith("-") and eq and os.path.isabs(value):
+            return f"{key}={portable(value)}"
+        return portable(text) if os.path.isabs(text) else text
+
+    return shlex.join(["python", "-m", module, *(arg(str(a)) for a in argv)])

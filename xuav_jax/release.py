@@ -231,7 +231,7 @@ def run_seeds(args) -> int:
             raise cli.UsageError(f"{run_dir} holds another run (seeds {meta.get('seeds')}, or another recipe); "
                                  "choose another --name or delete it")
         print(f"resuming {run_dir} at env step {meta['env_steps']:,}", flush=True)
-    command = "python -m xuav_jax.release " + " ".join(sys.argv[1:])
+    command = cli.command("xuav_jax.release", args)
 
     rows = TABLE_ROWS if args.rows == "all" else tuple(r for r in TABLE_ROWS if r[1] is None)
     from xuav_jax.sac.loop import Interrupted, NonFiniteError
@@ -292,7 +292,7 @@ def run(args) -> int:
     stem = "table" + (f"_{args.tag}" if args.tag else "")
     rows = table_rows(args.checkpoint, args.episodes, args.seed, straight=not args.no_straight, out_dir=runs, quiet=True,
                       env=env)
-    command = "python -m xuav_jax.release " + " ".join(sys.argv[1:])
+    command = cli.command("xuav_jax.release", args)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:

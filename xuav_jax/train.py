@@ -20,7 +20,6 @@ checkpoint is saved; ``--resume`` continues).
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -150,7 +149,7 @@ def _progress(config: cfg.Config, start_steps: int):
     return show
 
 
-def run(args, argv) -> int:
+def run(args) -> int:
     import jax
 
     from xuav_jax.parallel import device_mesh, initialize_distributed
@@ -180,7 +179,7 @@ def run(args, argv) -> int:
         print(f"training {config.train.total_env_steps:,} env steps: about {config.train.total_env_steps / RATE[preset] / 60 + 1:.0f} "
               f"minutes on this project's 2-core CPU; files in {run_dir}/", flush=True)
     progress = _progress(config, 0)
-    command = shlex.join(["python", "-m", "xuav_jax.train", *argv])
+    command = cli.command("xuav_jax.train", args)
     try:
         result = run_training(env, config, run_dir, env_name=env_name, select_env=select_env, selection_name=selection_name,
                               resume=args.resume, mesh=mesh, progress_fn=progress if lead else None, command=command)
@@ -214,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         if any(a == old or a.startswith(old + "=") for a in argv):
             print(f"error: {old} is replaced by {new} (see --help)", file=sys.stderr)
             return 2
-    return cli.main(lambda args: run(args, argv), build_parser(), argv)
+    return cli.main(run, build_parser(), argv)
 
 
 if __name__ == "__main__":

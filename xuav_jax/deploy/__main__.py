@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.files import portable
 from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
 
@@ -114,13 +115,12 @@ def _env_config(args, **fields):
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    return cli.main(lambda args: _run(args, argv), build_parser(), argv)
+    return cli.main(_run, build_parser(), argv)
 
 
-def _run(args, argv: list[str]) -> int:
+def _run(args) -> int:
     out = cli.writable_file(args.out) if args.out else None
-    command = "python -m xuav_jax.deploy " + " ".join(argv)
+    command = cli.command("xuav_jax.deploy", args)
     if args.check:
         return _check(args, out, command)
     if args.replay:
@@ -141,13 +141,17 @@ def _intrinsics(args, camera):
 
 
 def _policy(args, env_config, recorded: str | None = None):
-    """``(policy_fn, path)`` of ``--checkpoint`` (else ``recorded`` if it exists, else the shipped one), card checked."""
+    """``(policy_fn, path)`` of ``--checkpoint`` (else the policy the recording names, by its portable
+    name, if it exists, else the shipped one), card checked."""
     from xuav_jax.deploy.pilot import check_card
     from xuav_jax.flight.policy import default_policy
     from xuav_jax.sac import load_policy
     from xuav_jax.sim import features
 
-    path = args.checkpoint or (recorded if recorded and Path(recorded).is_file() else str(default_policy()))
+    from xuav_jax.files import locate
+
+    named = locate(recorded) if recorded else None
+    path = args.checkpoint or (str(named) if named is not None and named.is_file() else str(default_policy()))
     if not Path(path).is_file():
         raise UsageError(f"checkpoint {path} does not exist")
     fn, card = load_policy(path, features.NUM_FEATURES, features.NUM_ACTIONS)
@@ -302,7 +306,7 @@ def _replay(args, out, command: str) -> int:
                      "max": 1e3 * float(np.max(xs))}
     frames = len(latency)
     summary = {
-        "frames": frames, "episodes": episodes, "scene": scene, "recording": str(args.replay), "checkpoint": path,
+        "frames": frames, "episodes": episodes, "scene": scene, "recording": portable(args.replay), "checkpoint": portable(path),
         "checkpoint_sha256": digest(path),
         "camera": {"width": intr.width, "height": intr.height, "fov_deg": list(intr.fov_deg()), "depth": "planar"},
         "method": method.name, "window": args.window_size, "paced_hz": None if pace is None else args.rate,

@@ -27,6 +27,7 @@ from xuav_jax import cli
 from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
 from xuav_jax.explain.sources import parse_reference
+from xuav_jax.files import portable
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
@@ -134,7 +135,7 @@ def _run(args) -> int:
         print(f"no distinguishable action in steps {w}-{w + ws - 1} (the flight is steady there); "
               + (f"nearest windows with one: {where}" if nearest else f"episode {k} has no window with one"))
     _make(out, "explanation.json")
-    payload = {"scene": args.scene, "episode": k, "recording": str(rec_path), "checkpoint": checkpoint,
+    payload = {"scene": args.scene, "episode": k, "recording": portable(rec_path), "checkpoint": portable(checkpoint),
                "method": method.name, "units": method.units,
                "reference": None if reference is None else dict(zip(features.FEATURE_NAMES, map(float, reference))),
                **e.to_json(), "nearest_distinguishable_windows": nearest}

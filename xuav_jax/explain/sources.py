@@ -49,11 +49,14 @@ def _read(path: Path) -> dict:
 
 
 def _checkpoint(checkpoint: str | None, rec: dict | None) -> str:
-    """The policy to explain with: ``checkpoint``, else the one the recording names, else the shipped one."""
+    """The policy to explain with: ``checkpoint``, else the one the recording names (a portable
+    name, found by :func:`xuav_jax.files.locate`), else the shipped one."""
     from xuav_jax.flight.policy import default_policy
 
-    named = str(rec.get("checkpoint", "")) if rec else ""
-    return checkpoint or (named if named and Path(named).exists() else str(default_policy()))
+    from xuav_jax.files import locate
+
+    named = locate(str(rec.get("checkpoint", ""))) if rec and str(rec.get("checkpoint", "")) else None
+    return checkpoint or (str(named) if named is not None and named.is_file() else str(default_policy()))
 
 
 def _flown_by(rec: dict, checkpoint: str) -> bool:

@@ -82,6 +82,7 @@ BARS = {
 
 
 from xuav_jax.cli import UsageError  # noqa: E402  (a bad argument: one line, exit status 2)
+from xuav_jax.files import atomic_write_bytes  # noqa: E402
 
 # ------------------------------------------------------------------ data
 
@@ -765,10 +766,10 @@ def evaluate_config(label, method, ref_name, ctx) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from xuav_jax import cli
 
-    return cli.main(lambda args: _run(args, argv), build_parser(), argv)
+    return cli.main(_run, build_parser(), argv)
 
 
-def _run(args, argv) -> int:
+def _run(args) -> int:
     from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, make_batched_attribution
 
     from xuav_jax import cli
@@ -778,11 +779,7 @@ def _run(args, argv) -> int:
     unknown = [m for m in args.methods if m not in METHODS]
     if unknown:
         raise UsageError(f"unknown method {unknown[0]!r}; valid: {', '.join(METHODS)}")
-    out_dir = Path(args.out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"cannot write to {out_dir}: {e.strerror}") from None
+    out_dir = cli.writable_folder(Path(args.out_dir))  # checked now, made when the results are in
     recs, checkpoint = load_recordings(args)
     w = build_windows(recs, args.windows_per_scene, args.seed)
     if len(w.obs) < args.min_windows:
@@ -821,7 +818,7 @@ def _run(args, argv) -> int:
     chosen = choose_default(results)
     code_default = DEFAULT_METHOD if not METHODS[DEFAULT_METHOD].uses_reference else f"{DEFAULT_METHOD}@{DEFAULT_REFERENCE}"
     report = {
-        "command": "python -m xuav_jax.explain.trust " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": cli.command("xuav_jax.explain.trust", args),
         "device": f"{jax.devices()[0].platform} ({platform.processor() or platform.machine()}, "
                   f"{__import__('os').cpu_count()} cores)",
         "policy": desc, "scenes": list(recs), "window": WINDOW, "windows": int(len(w.obs)),
@@ -833,8 +830,13 @@ def _run(args, argv) -> int:
         "results": results,
     }
     stem = out_dir / args.tag
-    stem.with_suffix(".json").write_text(json.dumps(report, indent=1) + "\n")
-    stem.with_suffix(".md").write_text(markdown(report))
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"cannot write to {out_dir}: {e.strerror}") from None
+    cli.remove_stale_temps(stem.with_suffix(".json"), stem.with_suffix(".md"))
+    atomic_write_bytes(stem.with_suffix(".json"), (json.dumps(report, indent=1) + "\n").encode())
+    atomic_write_bytes(stem.with_suffix(".md"), markdown(report).encode())
     plot_curves(report, "deletion", out_dir / f"{args.tag}_deletion.png")
     plot_curves(report, "insertion", out_dir / f"{args.tag}_insertion.png")
     print(f"the numbers choose {chosen} ({sum(b['pass'] for b in results[chosen]['bars'].values())}/{len(BARS)} bars); "

@@ -2,7 +2,9 @@
 
 ``load(checkpoint)`` returns a pure, jittable ``policy_fn(obs (..., 29)) -> action (..., 2)``
 that is differentiable w.r.t. ``obs`` (the explanations differentiate it), and a description
-naming the weights by their SHA-256, so a recording says which weights flew it.
+naming the weights by their SHA-256, so a recording says which weights flew it, and by their
+portable name (``xuav_jax/assets/policies/suburban_sac.msgpack``; :func:`xuav_jax.files.locate`
+finds the file again).
 
 :func:`numpy_forward` is the same forward pass in plain numpy, the reference to copy onto a
 flight computer: ``a = tanh(W_head[:, :A]^T relu(... relu(W_0^T ((obs - mean) / std) + b_0) ...) + b_head[:A])``.
@@ -15,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xuav_jax.files import portable
 from xuav_jax.scenes.loading import assets
 from xuav_jax.sim import features
 
@@ -44,7 +47,7 @@ def load(policy: str = "sac", checkpoint: str | None = None):
         raise CheckpointError(f"unknown policy {policy!r}; valid: {', '.join(POLICIES)}")
     path = Path(checkpoint) if checkpoint else default_policy()
     fn, card = load_policy(path, features.NUM_FEATURES, features.NUM_ACTIONS)
-    return fn, {"policy": "sac", "checkpoint": str(path), "checkpoint_sha256": digest(path),
+    return fn, {"policy": "sac", "checkpoint": portable(path), "checkpoint_sha256": digest(path),
                 "card_env_steps": card.get("env_steps")}
 
 

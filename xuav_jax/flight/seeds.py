@@ -21,6 +21,7 @@ import statistics
 import time
 from pathlib import Path
 
+from xuav_jax.files import locate
 from xuav_jax.scenes.splits import PAPER, TABLE_ROWS
 
 FORMAT = "xuav_jax.recipe/1"
@@ -126,7 +127,7 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
     if trained["env_steps"] < config.train.total_env_steps:
         log(f"training stopped by the wall-clock cap (train.time_budget_s) at {trained['env_steps']:,} of "
             f"{config.train.total_env_steps:,} env steps: the table is of those policies, not of the recipe")
-    stacked = [load_policy_params(Path(r["run_dir"]) / "policy", env.observation_size, env.action_size)[0] for r in per_seed]
+    stacked = [load_policy_params(locate(r["run_dir"]) / "policy", env.observation_size, env.action_size)[0] for r in per_seed]
     params = jax.tree.map(lambda *x: jax.numpy.stack(x), *stacked)
     previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
     same = previous.get("seeds_trained") == seeds and previous.get("env_steps") == trained["env_steps"] \

@@ -15,6 +15,7 @@ import json
 import time
 from pathlib import Path
 
+from xuav_jax.files import atomic_write_bytes
 from xuav_jax.flight import policy as policies
 from xuav_jax.flight import recording
 from xuav_jax.sim.env import OUTCOMES, EnvConfig, make_env
@@ -81,7 +82,7 @@ def evaluate(config: EnvConfig, episodes: int, seed: int, policy: str, checkpoin
     recording.write(out_dir / f"episodes{tag}.npz", rec, scene=config.scene,
                     scene_seed=-1 if config.scene_seed is None else config.scene_seed, seed=seed, policy=policy,
                     checkpoint=desc.get("checkpoint", ""), checkpoint_sha256=desc.get("checkpoint_sha256", ""))
-    (out_dir / f"table{tag}.json").write_text(json.dumps(row, indent=2) + "\n")
+    atomic_write_bytes(out_dir / f"table{tag}.json", (json.dumps(row, indent=2) + "\n").encode())
     if plot:
         plot_topview(env.scene_model, rec, out_dir / f"topview{tag}.png", f"{row['label']}: {100 * row['success_rate']:.0f}% success")
     return row

@@ -25,9 +25,9 @@ from pathlib import Path
 from xuav_jax import cli
 from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
+from xuav_jax.files import portable
 from xuav_jax.scenes.layout import SCENE_KINDS
 
-ROOT = Path(__file__).resolve().parents[2]
 OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
 """the env fields this command's own options (or its recording) set"""
 
@@ -104,15 +104,7 @@ def _policy(checkpoint: str):
     return policy.load("sac", checkpoint)
 
 
-def _display_path(path) -> str:
-    p = Path(path).resolve()
-    try:
-        return str(p.relative_to(ROOT))
-    except ValueError:
-        return str(p)
-
-
-def provenance(rec: dict, rec_path: Path, checkpoint: str, method: str, open_episode: int) -> dict:
+def provenance(rec: dict, rec_path: Path, checkpoint: str, method: str, open_episode: int, command: str = "") -> dict:
     """The page's header: scene, seeds, policy digest and commits, the command."""
     import json
 
@@ -130,14 +122,14 @@ def provenance(rec: dict, rec_path: Path, checkpoint: str, method: str, open_epi
         "scene_label": scene if seed < 0 else f"{scene} (seed {seed})",
         "scene_seed_text": "the committed layout (seed 0)" if seed < 0 else str(seed),
         "seed": int(rec.get("seed", 0)),
-        "checkpoint_name": _display_path(checkpoint),
+        "checkpoint_name": portable(checkpoint),
         "checkpoint_sha256": str(rec.get("checkpoint_sha256", "")),
         "policy_commit": policy_commit,
         "commit": git_commit(),
         "method": method,
-        "recording": _display_path(rec_path),
+        "recording": portable(rec_path),
         "open_episode": open_episode,
-        "command": "python -m xuav_jax.report " + " ".join(sys.argv[1:]),
+        "command": command,
     }
 
 
@@ -182,7 +174,7 @@ def _run(args) -> int:
     scene, seed = str(rec.get("scene", args.scene)), int(rec.get("scene_seed", -1))
     model = load_model(scene, None if seed < 0 else seed)
     reference = parse_reference(args.reference, rec) if get_method(args.method).uses_reference else None
-    meta = provenance(rec, rec_path, checkpoint, args.method, k)
+    meta = provenance(rec, rec_path, checkpoint, args.method, k, cli.command("xuav_jax.report", args))
     t0 = time.perf_counter()
     explained = explain_episodes(policy_fn, rec, range(n_eps) if html_path else [k], args.method, args.window_size,
                                  reference)
