@@ -163,7 +163,8 @@ EVAL = [
 EXPLAIN = [
     (["--recording", "{files}/good.npz", "--episode", "9"], "episodes 0..3"),
     (["--recording", "{files}/good.npz", "--window", "100000"], "valid --window is 0.."),
-    (["--recording", "{files}/good.npz", "--window-size", "1"], "--window-size must be an integer >= 2"),
+    (["--recording", "{files}/good.npz", "--window-size", "1"], "--window-size must be an integer in [2, 10000]"),
+    (["--recording", "{files}/good.npz", "--window-size", "10001"], "--window-size must be an integer in [2, 10000]"),
     (["--recording", "{files}/good.npz", "--method", "lime"], "invalid choice"),
     (["--recording", "{files}/good.npz", "--reference", "1,2,3"], "29"),
     (["--recording", "{files}/good.npz", "--method", "shapley", "--reference", "median"], "--reference must be mean or vacant"),
@@ -201,6 +202,8 @@ REPORT = [
     (["--recording", "{files}/good.npz", "--out", "/proc/nope/r.html"], "cannot write /proc/nope/r.html"),
     (["--recording", "{files}/good.npz", "--no-html"], "--no-html leaves nothing to write"),
     (["--recording", "{files}/good.npz", "--video-size", "641x360"], "--video-size must be WIDTHxHEIGHT"),
+    (["--recording", "{files}/good.npz", "--window-size", "1"], "--window-size must be an integer in [2, 10000]"),
+    (["--recording", "{files}/good.npz", "--window-size", "99999999"], "--window-size must be an integer in [2, 10000]"),
     (["--recording", "{files}/nan_obs.npz"], "nan_obs.npz has non-finite obs (episode 0, step 0)"),
     (["--recording", "{files}/outcome_9.npz"], "outcome_9.npz has outcome 9 for episode 1"),
     (["--recording", "{files}/nan_obs.npz", "--out", "{files}/new/r.html"], "has non-finite obs"),
@@ -212,6 +215,7 @@ REPORT = [
     (["--recording", "{files}/good.npz", "--env.max_steps", "0"], "max_steps must be >= 1"),
     (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
     (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
+    (["--recording", "{files}/good.npz", "--checkpoint", "/nonexistent/p.msgpack"], "does not exist"),
 ]
 
 SCENES = [
@@ -220,7 +224,11 @@ SCENES = [
     (["--kind", "urban", "--seed", "1.5", "--out", "x.xml"], "seed must be an integer"),
     (["--kind", "urban"], "--kind and --out are required"),
     (["--kind", "urban", "--out", "/proc/nope/x.xml"], "cannot write /proc/nope/x.xml"),
-    (["--kind", "urban", "--seed", "4294967296", "--out", "x.xml"], "seed must be an integer in [0, 4294967295]"),
+    (["--kind", "urban", "--seed", "4294967296", "--out", "x.xml"], "a seed must be an integer in [0, 4294967295]"),
+    (["--kind", "urban", "--seed", "99999999999999999999999", "--out", "x.xml"], "a seed must be an integer in [0, 4294967295]"),
+    (["--kind", "urban", "--out", "/proc/x.xml"], "cannot write /proc/x.xml: /proc is not writable"),
+    (["--kind", "urban", "--out", "{files}/a_file/x.xml"], "a_file is not a folder"),
+    (["--kind", "urban", "--out", "{files}"], "it is a folder"),
     (["--check", "{files}/missing.xml"], "no such MJCF file"),
     (["--check", "{files}/malformed.xml"], "malformed MJCF"),
     (["--check", "{files}/scene_without_obstacles.xml"], "has no box, capsule or sphere obstacle"),
@@ -270,6 +278,12 @@ TRUST = [
     (["--set", "env.reward.alpha9=1"], "unknown config field 'env.reward.alpha9'"),
     (["--env.max_steps", "0"], "max_steps must be >= 1"),
     (["--set", "env.scene=urban"], "env.scene is set by --scenes here"),
+    (["--out-dir", "/proc/trust"], "cannot write to /proc/trust: /proc is not writable"),
+    (["--out-dir", "{files}/a_file/trust"], "a_file is not a folder"),
+    (["--scenes", "suburban", "--recordings", "{files}/good.npz", "--no-visual", "--min-windows", "100000"],
+     "fewer than --min-windows 100000"),
+    (["--methods", "lime"], "valid: gradient, gradient_x_input"),
+    (["--windows-per-scene", "0"], "expected an integer >= 1"),
 ]
 
 
@@ -293,6 +307,8 @@ DEPLOY = [
     (["--replay", "{files}/good.npz", "--resolution", "1280x"], "--resolution must be WIDTHxHEIGHT"),
     (["--replay", "{files}/good.npz", "--intrinsics", "1,2,3"], "--intrinsics must be 4 comma-separated finite numbers"),
     (["--check", "--scenes", "mars"], "--scenes takes scenes from"),
+    (["--replay", "{files}/good.npz", "--window-size", "1"], "--window-size must be an integer in [2, 10000]"),
+    (["--replay", "{files}/good.npz", "--window-size", "1000000000"], "--window-size must be an integer in [2, 10000]"),
     (["--check", "--resolution", "64x36", "--set", "env.camera.fov_v_deg=60"], "was trained with camera.fov_v_deg 70.0"),
     ([], "one of the arguments --replay --check --image is required"),
 ]
@@ -425,6 +441,9 @@ EXPERIMENTS = [
     ("experiments.straight_baseline", ["--bogus"], "unrecognized arguments"),
     ("experiments.bench_env", ["--envs", "0"], "env counts must be positive integers"),
     ("experiments.select_policy", ["--candidates", "/nonexistent.msgpack"], "no such policy file"),
+    ("experiments.bench_report", ["--bogus"], "unrecognized arguments: --bogus (see --help)"),
+    ("experiments.bench_report", ["--repeats", "0"], "--repeats must be an integer in [1, 1000]"),
+    ("experiments.repro_check", ["--seed", "99999999999999999999999"], "a seed must be an integer in [0, 4294967295]"),
     ("xuav_jax.release", ["seeds", "--seeds", ""], "--seeds must be distinct integers"),
     ("xuav_jax.release", ["seeds", "--seeds", "0,0"], "--seeds must be distinct integers"),
     ("xuav_jax.release", ["seeds", "--seeds", "0-99999999999"], "--seeds must be distinct integers"),

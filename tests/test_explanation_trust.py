@@ -126,14 +126,3 @@ def test_suite_on_a_small_recording(recording, tmp_path):
     for name in ("small_deletion.png", "small_insertion.png"):
         assert (tmp_path / name).stat().st_size > 1000
 
-
-@pytest.mark.parametrize("args, needle", [
-    (("--min-windows", "100000"), "fewer than --min-windows 100000"),
-    (("--methods", "lime"), "valid: gradient, gradient_x_input"),
-    (("--windows-per-scene", "0"), "expected an integer >= 1"),
-])
-def test_suite_bad_input_one_line_exit_2(recording, tmp_path, args, needle):
-    r = _suite("--scenes", "suburban", "--recordings", str(recording), "--no-visual", "--out-dir", str(tmp_path), *args)
-    assert r.returncode == 2, r.stdout + r.stderr
-    assert needle in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr

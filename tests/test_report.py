@@ -137,24 +137,6 @@ def test_video_of_a_few_steps(recording, tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file left
 
 
-@pytest.mark.parametrize("args, needle", [
-    (("--episode", "9"), "episodes 0..2"),
-    (("--method", "shap"), "invalid choice"),
-    (("--no-html",), "nothing to write"),
-    (("--out", "{tmp}/file/report.html"), "cannot write"),
-    (("--glb", "{tmp}/file/scene.glb"), "cannot write"),
-    (("--video-size", "641x360"), "--video-size"),
-    (("--checkpoint", "/nonexistent/p.msgpack"), "does not exist"),
-])
-def test_bad_input_one_line_exit_2(recording, tmp_path, capsys, args, needle):
-    (tmp_path / "file").write_text("a file, not a folder")
-    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
-    code, err = _main(capsys, "--scene", "urban", "--recording", str(recording), "--out", str(tmp_path / "r.html"), *args)
-    assert code == 2, err
-    assert needle in err and "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1 and err.startswith("error: "), err
-
-
 def _main(capsys, *args):
     """The command in this process (the subprocess runs above check the same entry point end to end)."""
     from xuav_jax.report.__main__ import main
