@@ -2,9 +2,6 @@
 to end on a small recording, and bad input is one line and exit status 2."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +13,6 @@ from xuav_jax.sim import features
 
 pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # the trust suite end to end on a small recording
 
-ROOT = Path(__file__).resolve().parent.parent
 N = features.NUM_FEATURES
 
 
@@ -99,11 +95,6 @@ def test_randomised_params_change_only_the_named_layers():
 @pytest.fixture(scope="module")
 def recording(small_recording):
     return small_recording
-
-
-def _suite(*args):
-    return subprocess.run([sys.executable, "-m", "xuav_jax.explain.trust", *args], capture_output=True,
-                          text=True, cwd=ROOT)
 
 
 def test_suite_on_a_small_recording(recording, tmp_path):
