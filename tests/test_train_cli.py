@@ -203,19 +203,25 @@ BAD_ARGUMENTS = [
     (["--name", "/abs/path"], "must be a plain folder name"),
     (["--preset", "tpu"], "unknown preset"),
     (["--result-json", "/nonexistent/dir/r.json"], "its folder does not exist"),
+    (["--result-json", "/proc/r.json"], "cannot write --result-json /proc/r.json: /proc is not writable"),
+    (["--runs-dir", "/proc/runs"], "cannot write to the run folder /proc/runs/toy-"),
     (["--select-scene-seeds", "4"], "needs a scene env"),
     (["--select-scene-seeds", "2"], "select_scene_seeds must be validation layouts"),
 ]
 
 
 @pytest.mark.parametrize("argv, message", BAD_ARGUMENTS, ids=[" ".join(a) for a, _ in BAD_ARGUMENTS])
-def test_bad_arguments_one_line_exit_2(argv, message, tmp_path, capsys):
+def test_bad_arguments_one_line_exit_2(argv, message, tmp_path, capsys, monkeypatch):
+    """One line, exit 2, and nothing created: not in the runs folder, not in the working folder."""
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / CHECKPOINT).write_bytes(b"")
+    (tmp_path / "cwd").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")
     assert train.main(["--env", "toy", "--runs-dir", str(tmp_path), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
     assert not (tmp_path.parent / "escape").exists()
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == ["cwd", "x", f"x/{CHECKPOINT}"]
 
 
 def test_bad_run_folders_and_checkpoints(tmp_path, capsys):
@@ -233,7 +239,7 @@ def test_bad_run_folders_and_checkpoints(tmp_path, capsys):
         load_checkpoint(tmp_path / "mismatch" / CHECKPOINT, ts, obs_size=2)
     runs = str(tmp_path)
     cases = [
-        (["--runs-dir", str(not_a_dir / "sub")], "cannot write the run folder"),
+        (["--runs-dir", str(not_a_dir / "sub")], "cannot write to the run folder"),
         (["--runs-dir", runs, "--name", "nothing", "--resume"], "no checkpoint"),
         (["--runs-dir", runs, "--name", "corrupt", "--resume"], "corrupt"),
         (["--runs-dir", runs, "--name", "taken"], "already holds a run"),
@@ -337,7 +343,7 @@ def test_runs_stopped_by_sigint_sigterm_and_sigkill_resume_to_the_same_end(tmp_p
         if sig == signal.SIGKILL:
             assert proc.returncode == -signal.SIGKILL
         else:
-            assert proc.returncode == 130, err
+            assert proc.returncode == 128 + sig, err
             assert "checkpoint saved" in err and "--resume" in err.splitlines()[-1], err
             assert read_checkpoint_meta(ckpt)["env_steps"] == _csv_steps(tmp_path / "k")[-1], "saved at the stop"
         stops.append(read_checkpoint_meta(ckpt)["env_steps"])

@@ -4,6 +4,13 @@ Data flow: scenes -> MJCF -> MJX model -> env (depth grid, reward) -> SAC -> pol
 -> evaluation rollouts -> explanations.
 """
 
-from xuav_jax import _quiet  # noqa: F401  (silence MJX's warp import prints first)
+import sys
+
+if sys.argv[:1] == ["-m"]:  # python -m xuav_jax.<command>, while Python imports this package for it
+    from xuav_jax import signals as _signals
+
+    _signals.stop_quietly_while_starting()  # SIGINT/SIGTERM during the imports below (seconds): one line
+
+from xuav_jax import _quiet  # noqa: E402,F401  (silence MJX's warp import prints first)
 
 __version__ = "0.1.0"

@@ -3,6 +3,7 @@
 A bad argument, value or input file a user can fix ends in ``error: <one line>`` on stderr and
 exit status 2, never a usage block or a traceback: :class:`OneLineParser` for argparse's own
 errors, :func:`main` for the errors the program raises (every :class:`xuav_jax.errors.UserError`).
+SIGINT and SIGTERM end every command in one line, exit 130 / 143 (:mod:`xuav_jax.signals`).
 """
 
 from __future__ import annotations
@@ -82,6 +83,11 @@ def seed_type(what: str = "a seed"):
 seed = seed_type()
 episodes = integer(1, MAX_EPISODES, "--episodes")
 """argparse type of every episode count on every command: ``1 .. MAX_EPISODES``"""
+MAX_WINDOW = 10_000
+"""the longest explanation window (1,000 s at 10 Hz; the deploy pilot keeps one in memory)"""
+window_size = integer(2, MAX_WINDOW, "--window-size")
+"""argparse type of every explanation window size (explain, report, deploy): ``2 .. MAX_WINDOW`` steps
+(the action classes compare steps within the window)"""
 positive = integer(1, None, "the value")
 non_negative = integer(0, None, "the value")
 
@@ -245,8 +251,11 @@ def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentPars
     except SystemExit as e:  # --help (0) or OneLineParser.error (2), already printed
         return int(e.code or 0)
     args.command_line = argv
+    from xuav_jax.signals import Stopper
+
     try:
-        return run(args)
+        with Stopper():  # SIGINT/SIGTERM: one line, exit 130/143, at once (xuav_jax.signals)
+            return run(args)
     except UserError as e:
         print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2

@@ -9,6 +9,7 @@ its next start.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -21,8 +22,16 @@ def _umask() -> int:
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a fsynced temp file (mode 0o666 & ~umask) and ``os.replace``."""
-    path = Path(path)
+    """Write ``data`` to ``path`` via a fsynced temp file (mode 0o666 & ~umask) and ``os.replace``;
+    a SIGINT/SIGTERM during the write stops the command once it is done (:mod:`xuav_jax.signals`)."""
+    from xuav_jax import signals
+
+    stop = signals.active()
+    with stop.lock if stop else contextlib.nullcontext():
+        _write(Path(path), data)
+
+
+def _write(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:

@@ -244,7 +244,9 @@ def run_seeds(args) -> int:
         return 1
     except Interrupted as e:
         print(f"\n{e}; the same command resumes it (it ends with the policies of the uninterrupted run)", file=sys.stderr)
-        return 130
+        from xuav_jax.signals import exit_status
+
+        return exit_status(e.signum)
     print(markdown(result))
     return 0
 

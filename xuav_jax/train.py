@@ -13,8 +13,10 @@ Several hosts: start one process per host with ``--coordinator-address HOST:PORT
 What the run folder holds: :mod:`xuav_jax.sac.run_folder`.
 
 Exit status: 0 done, 2 bad input (one line on stderr), 1 a non-finite loss or parameter
-stopped the run (the last good checkpoint is kept), 130 stopped by SIGINT/SIGTERM (a
-checkpoint is saved; ``--resume`` continues).
+stopped the run (the last good checkpoint is kept), 130 / 143 stopped by SIGINT / SIGTERM: once
+the first training call has ended after the current call, with a checkpoint (``--resume``
+continues); before that at once, removing the run folder it made (:mod:`xuav_jax.signals`).
+A failure before the first call has ended leaves no run folder either.
 """
 
 from __future__ import annotations
@@ -156,6 +158,7 @@ def run(args) -> int:
     from xuav_jax.sac import loop
     from xuav_jax.sac.loop import Interrupted, NonFiniteError, run_training
     from xuav_jax.sac.training import check_split
+    from xuav_jax.signals import exit_status
 
     initialize_distributed(args.coordinator_address, args.num_processes, args.process_id)
     mesh = device_mesh(args.devices)
@@ -168,11 +171,10 @@ def run(args) -> int:
     check_replay_fits(config.train.replay_capacity // mesh.size, 1, NUM_FEATURES, NUM_ACTIONS, mesh.devices.flat[0])
     if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
         raise cli.UsageError(f"--result-json {args.result_json}: its folder does not exist")
-    if lead:
-        try:
-            run_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise cli.UsageError(f"cannot write the run folder {run_dir}: {e.strerror or e}") from None
+    if args.result_json:
+        cli.writable_file(args.result_json, f"--result-json {args.result_json}")
+    if lead:  # made by the run once the env is built; removed again if it ends before its first call
+        cli.writable_folder(run_dir, f"the run folder {run_dir}")
     env, select_env, selection_name = loop.make_environments(env_name, config)
     preset = args.preset or ("" if args.resume else cfg.default_preset_name())
     if lead and preset in RATE and not args.resume:
@@ -190,7 +192,7 @@ def run(args) -> int:
         print(f"\n{e}; continue with: python -m xuav_jax.train --name {run_dir.name} --runs-dir {args.runs_dir} --resume "
               "(it ends with the policy the run would have given uninterrupted; recompiling counts toward --time-budget-s)",
               file=sys.stderr)
-        return 130
+        return exit_status(e.signum)
     finally:
         progress.close()
     if not lead:
@@ -199,7 +201,9 @@ def run(args) -> int:
     if args.result_json:
         import json
 
-        Path(args.result_json).write_text(json.dumps(result, indent=2) + "\n")
+        from xuav_jax.files import atomic_write_bytes
+
+        atomic_write_bytes(args.result_json, (json.dumps(result, indent=2) + "\n").encode())
     rate = result["final_success_rate"]
     print(f"done: {result['env_steps']} env steps in {result['wall_clock_s']:.0f}s, final success rate "
           f"{'n/a' if rate is None else f'{rate:.2%}'} ({config.train.eval_episodes} episodes); results in {run_dir}")

@@ -43,7 +43,7 @@ class RendererError(UserError):
 _PROBE = """
 import sys
 from xuav_jax.report.video import gl_context
-import mujoco
+from xuav_jax._quiet import mujoco
 ctx = gl_context(sys.argv[1], 32, 32)
 ctx.make_current()
 model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size="1"/></worldbody></mujoco>')

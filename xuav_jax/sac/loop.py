@@ -4,9 +4,11 @@ metrics to a progress callback, evaluate and checkpoint between calls.
 ``run_training`` trains (or continues) a run of one or many seeds in its
 :class:`~xuav_jax.sac.run_folder.RunFolder` until ``total_env_steps`` (the budget that makes
 a run reproducible) or the ``time_budget_s`` safety cap; the policies the
-:class:`~xuav_jax.sac.selection.BestPolicy` keeps ship.  SIGINT and SIGTERM stop it after the
-current call with a checkpoint (:class:`Interrupted`); a resume restores the replay buffer,
-env states and keys, so it gives the policy the uninterrupted run gives.
+:class:`~xuav_jax.sac.selection.BestPolicy` keeps ship.  SIGINT and SIGTERM (:mod:`xuav_jax.signals`)
+before the first call has ended stop it at once, removing the run folder it made; after that
+they stop it after the current call with a checkpoint (:class:`Interrupted`); a resume restores
+the replay buffer, env states and keys, so it gives the policy the uninterrupted run gives.
+Any other failure before the first call has ended removes the folder too.
 With several processes every process runs this; only process 0 writes, evaluates and
 reports, and its clock decides when to stop.
 """
@@ -14,13 +16,14 @@ reports, and its clock decides when to stop.
 from __future__ import annotations
 
 import contextlib
-import signal
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from xuav_jax import signals
+from xuav_jax.files import portable
 from xuav_jax.machine import fingerprint
 from xuav_jax.sac import checkpoint as ckpt
 from xuav_jax.sac.run_folder import RunFolder, plot_curve
@@ -52,20 +55,11 @@ class NonFiniteError(Exception):
 
 
 class Interrupted(Exception):
-    """SIGINT or SIGTERM: the run stopped after saving a checkpoint."""
+    """SIGINT or SIGTERM: the run stopped after saving a checkpoint (``signum``: which)."""
 
-
-@contextlib.contextmanager
-def stop_on_signals():
-    """A flag set by SIGINT/SIGTERM while the block runs (the loop checks it between calls)."""
-    flag = {"signal": None}
-    handler = lambda signum, _frame: flag.update(signal=signum)  # noqa: E731
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield flag
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
 
 
 def _stop_everywhere(stop: bool) -> bool:
@@ -95,41 +89,62 @@ def run_training(env, config, run_dir, *, env_name: str, seeds: list[int] | None
         meta = ckpt.read_checkpoint_meta(folder.checkpoint, *folder.sizes)
         if meta.get("seeds", [t.seed]) != seeds:
             raise ckpt.CheckpointError(f"checkpoint {folder.checkpoint} holds seeds {meta.get('seeds')}, not {seeds}")
+    installed = signals.active()
+    with contextlib.nullcontext(installed) if installed else signals.Stopper() as stop:
+        stop.on_abort(folder.discard)  # stopped before the first call ends: what this run made goes
+        try:
+            return _train(env, config, folder, stop, mesh=mesh, select_env=select_env, selection_name=selection_name,
+                          resume=resume, progress_fn=progress_fn, command=command)
+        except BaseException:
+            with stop.lock:
+                folder.discard()  # failed before the first call ended; a no-op once the run holds progress
+            raise
+        finally:
+            stop.forget(folder.discard)
+            stop.abort_mode()
+
+
+def _train(env, config, folder: RunFolder, stop: signals.Stopper, *, mesh, select_env, selection_name, resume: bool,
+           progress_fn, command: str) -> dict:
+    """:func:`run_training` in ``folder`` with the signal handling ``stop`` set up."""
+    lead, t, seeds = folder.lead, config.train, folder.seeds
     trainer = make_trainer(env, t, config.sac, mesh, num_seeds=len(seeds), seed_axis=True)
     eval_env = env.fixed_start() if hasattr(env, "fixed_start") else env  # evaluations start where the paper's do
-    selector = BestPolicy(select_env or eval_env, trainer, config, folder, selection_name or getattr(env, "scene_name", env_name))
+    selector = BestPolicy(select_env or eval_env, trainer, config, folder, selection_name or getattr(env, "scene_name", folder.env_name))
     carry = trainer.reset(trainer.init(jnp.stack([jax.random.PRNGKey(s) for s in seeds])))
     (ts, env_state, buffer), wall0 = folder.start(carry, selector, resume, command)
     env_steps, wall, t_start, t_ckpt = _steps(ts), wall0, time.perf_counter(), time.perf_counter()
     try:
-        with stop_on_signals() as flag:
-            while not _stop_everywhere(env_steps >= t.total_env_steps or 0 < t.time_budget_s <= wall):
-                t_call = time.perf_counter()
-                ts, env_state, buffer, s = trainer.train_call(ts, env_state, buffer)
-                s = jax.device_get(s)
-                if not np.all(s["finite"]):  # the summary is replicated: every process stops here
-                    bad = [seed for seed, ok in zip(seeds, np.asarray(s["finite"]).reshape(-1)) if not ok]
-                    last = ckpt.read_checkpoint_meta(folder.checkpoint) if lead else {"env_steps": "?"}
-                    raise NonFiniteError(f"non-finite loss or parameter (seed {', '.join(map(str, bad))}) in the call ending at env step "
-                                         f"{_steps(ts)}; stopped, last good checkpoint {folder.checkpoint} (env step {last['env_steps']}) is kept")
-                prev, env_steps = env_steps, _steps(ts)
-                wall = wall0 + time.perf_counter() - t_start
-                rows = folder.log(ts, s, wall, time.perf_counter() - t_call, t.num_envs * t.iterations_per_call)
-                last = env_steps >= t.total_env_steps or 0 < t.time_budget_s <= wall
-                points = selector.evaluate(ts, env_steps, wall) if lead and selector.due(prev, env_steps, last) else None
-                if progress_fn is not None and lead:
-                    progress_fn(rows, points)
-                if flag["signal"] is not None or time.perf_counter() - t_ckpt >= t.checkpoint_every_s:
-                    folder.save((ts, env_state, buffer), selector, wall0 + time.perf_counter() - t_start)
-                    t_ckpt = time.perf_counter()
-                if _stop_everywhere(flag["signal"] is not None):
-                    raise Interrupted(f"stopped by signal {flag['signal']} at env step {env_steps}; checkpoint saved "
-                                      f"({folder.checkpoint_bytes / 2**20:.0f} MiB with the replay buffer)")
+        while not _stop_everywhere(env_steps >= t.total_env_steps or 0 < t.time_budget_s <= wall):
+            t_call = time.perf_counter()
+            ts, env_state, buffer, s = trainer.train_call(ts, env_state, buffer)
+            folder.keep()  # progress from here on: a failure or a stop keeps the folder
+            stop.keep("finishing the current training call, then saving a checkpoint")
+            s = jax.device_get(s)
+            if not np.all(s["finite"]):  # the summary is replicated: every process stops here
+                bad = [seed for seed, ok in zip(seeds, np.asarray(s["finite"]).reshape(-1)) if not ok]
+                last = ckpt.read_checkpoint_meta(folder.checkpoint) if lead else {"env_steps": "?"}
+                raise NonFiniteError(f"non-finite loss or parameter (seed {', '.join(map(str, bad))}) in the call ending at env step "
+                                     f"{_steps(ts)}; stopped, last good checkpoint {folder.checkpoint} (env step {last['env_steps']}) is kept")
+            prev, env_steps = env_steps, _steps(ts)
+            wall = wall0 + time.perf_counter() - t_start
+            rows = folder.log(ts, s, wall, time.perf_counter() - t_call, t.num_envs * t.iterations_per_call)
+            last = env_steps >= t.total_env_steps or 0 < t.time_budget_s <= wall
+            points = selector.evaluate(ts, env_steps, wall) if lead and selector.due(prev, env_steps, last) else None
+            if progress_fn is not None and lead:
+                progress_fn(rows, points)
+            if stop.signal is not None or time.perf_counter() - t_ckpt >= t.checkpoint_every_s:
+                folder.save((ts, env_state, buffer), selector, wall0 + time.perf_counter() - t_start)
+                t_ckpt = time.perf_counter()
+            if _stop_everywhere(stop.signal is not None):
+                raise Interrupted(f"stopped by {signals.name(stop.signal)} at env step {env_steps}; checkpoint saved "
+                                  f"({folder.checkpoint_bytes / 2**20:.0f} MiB with the replay buffer)", stop.signal or 0)
         folder.save((ts, env_state, buffer), selector, wall)
     finally:
         folder.close()
+    stop.abort_mode()  # the run is saved whole: a signal from here on stops at once
     if not lead:
-        return {"env": env_name, "run_dir": str(run_dir), "final_success_rate": None, "env_steps": env_steps,
+        return {"env": folder.env_name, "run_dir": portable(folder.dir), "final_success_rate": None, "env_steps": env_steps,
                 "process_index": jax.process_index()}
     return _finish(folder, trainer, ts, eval_env, selector, config, wall)
 
@@ -168,7 +183,7 @@ def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, conf
         plot_curve(curve, seed_dir / "success_vs_time.png", f"{folder.env_name}: {folder.dir.name}" + ("" if len(seeds) == 1 else f", seed {seed}"),
                    selector.evals[i])
         tsi = jax.tree.map(lambda x: np.asarray(x)[i], jax.device_get((ts.iteration, ts.updates)))
-        result = {"env": folder.env_name, "seed": seed, "run_dir": str(seed_dir), "final_success_rate": final and final["success_rate"],
+        result = {"env": folder.env_name, "seed": seed, "run_dir": portable(seed_dir), "final_success_rate": final and final["success_rate"],
                   "final_eval": final, **run, "iterations": int(tsi[0]), "updates": int(tsi[1]), "curve": curve,
                   "eval_curve": {k: [p[k] for p in selector.evals[i]] for k in ("env_steps", "wall_clock_s", "success_rate")},
                   "policy_env_steps": chosen, "selection_env": selector.name if selector.enabled else None}
@@ -178,7 +193,7 @@ def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, conf
     if len(seeds) == 1:
         folder.write_json("result.json", per_seed[0])
         return per_seed[0]
-    summary = {"env": folder.env_name, "run_dir": str(folder.dir), **run, "per_seed": per_seed,
+    summary = {"env": folder.env_name, "run_dir": portable(folder.dir), **run, "per_seed": per_seed,
                "final_success_rate": None}
     folder.write_json("result.json", summary)
     return summary

@@ -12,6 +12,9 @@
   ``result.json`` (the run's record: the first command and every resume's).
 
 Only the lead process (0) writes.  Temp files of writes a kill interrupted are removed on start.
+A run that fails or is stopped before its first training call ends leaves no folder it made
+(:meth:`RunFolder.discard`); the TensorBoard file is opened with the first point, so no run leaves
+an empty one.
 """
 
 from __future__ import annotations
@@ -53,6 +56,10 @@ class RunFolder:
         self.rows: list[dict] = []
         self.commands: list[str] = []
         self._csv = self._tb = None
+        self._purge_step = None
+        self.created = None
+        """the outermost folder :meth:`start` made (the run folder, or a runs folder above it), which
+        :meth:`discard` removes while the run has no progress; None when it made none"""
         self.checkpoint_bytes = 0
 
     @property
@@ -86,6 +93,8 @@ class RunFolder:
         self.commands.append(command)
         if not self.lead:
             return carry, wall
+        missing = [p for p in (self.dir, *self.dir.parents) if not p.exists()]
+        self.created = missing[-1] if missing else None
         self.dir.mkdir(parents=True, exist_ok=True)
         for i in range(len(self.seeds)):
             self.seed_dir(i).mkdir(exist_ok=True)
@@ -94,14 +103,30 @@ class RunFolder:
         if not resume:
             self.save(carry, selector, wall)
         self._write_csv()
-        (self.dir / "config.json").write_text(json.dumps({"env_name": self.env_name, **tree.to_dict(self.config)}, indent=2) + "\n")
-        from tensorboardX import SummaryWriter
-
+        ckpt.atomic_write_bytes(self.dir / "config.json",
+                                (json.dumps({"env_name": self.env_name, **tree.to_dict(self.config)}, indent=2) + "\n").encode())
         # purge_step drops the events an abandoned run wrote after the checkpoint
         steps = int(np.asarray(carry[0].env_steps).reshape(-1)[0])
-        self._tb = SummaryWriter(str(self.dir), purge_step=steps + 1 if resume else None)
+        self._purge_step = steps + 1 if resume else None
         self._csv = (self.dir / "progress.csv").open("a", newline="")
         return carry, wall
+
+    def keep(self) -> None:
+        """The run holds progress (its first call has ended): :meth:`discard` leaves the folder from now on."""
+        self.created = None
+
+    def discard(self) -> str:
+        """Remove the folder if :meth:`start` made it and the run has no progress yet (:meth:`keep`):
+        a run stopped or failed before its first call ended holds nothing a resume needs (the same
+        seed remakes it).  What was done, in words."""
+        import shutil
+
+        self.close()
+        if not (self.lead and self.created):
+            return f"{self.checkpoint} is kept" if self.lead and self.checkpoint.is_file() else ""
+        made, self.created = self.created, None
+        shutil.rmtree(made, ignore_errors=True)
+        return f"removed {made}, which it had made"
 
     def save(self, carry, selector, wall_clock: float) -> None:
         """Write the checkpoint (atomic) of ``carry = (ts, env_state, buffer)`` and the selector,
@@ -154,6 +179,10 @@ class RunFolder:
         csv.DictWriter(self._csv, fieldnames=CSV_FIELDS).writerow(row)
         self._csv.flush()
         self.rows.append({k: str(v) for k, v in row.items()})
+        if self._tb is None:  # opened with its first point: no empty events file
+            from tensorboardX import SummaryWriter
+
+            self._tb = SummaryWriter(str(self.dir), purge_step=self._purge_step)
         for k, v in row.items():
             if k not in ("seed", "iteration", "env_steps") and not (isinstance(v, float) and math.isnan(v)):
                 self._tb.add_scalar(prefix + k, v, row["env_steps"])

@@ -1,0 +1,122 @@
+"""Stops and failures leave nothing behind (issue 27 items 2 and 3): SIGINT/SIGTERM at any moment
+end in one line with exit status 130/143 within a second or two; a run that fails or is stopped
+before its first training call ends leaves no run folder; no empty TensorBoard file; no
+``MUJOCO_LOG.TXT`` in the working folder."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from xuav_jax import signals, train
+
+REPO = Path(__file__).resolve().parent.parent
+TOY = ["--env", "toy", "--train.num_envs", "8", "--train.iterations_per_call", "10", "--train.replay_capacity", "2000",
+       "--train.learning_starts", "64", "--sac.batch_size", "32", "--sac.actor_hidden", "16", "16",
+       "--sac.critic_hidden", "16", "16", "--train.total_env_steps", "160", "--train.eval_every_steps", "80",
+       "--train.eval_during_episodes", "4", "--train.eval_episodes", "4"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_the_first_compilation_stops_at_once(tmp_path, sig):
+    """The run folder has started (its step-0 checkpoint is written) and the first training call
+    is compiling (tens of seconds for a scene): the signal ends the program within two seconds,
+    in one line, with 128 + the signal's number, and the folder it made (and runs/) is gone."""
+    name = "compiling"
+    ckpt = tmp_path / "runs" / name / "checkpoint.msgpack"
+    env = dict(os.environ, JAX_ENABLE_COMPILATION_CACHE="false", PYTHONPATH=str(REPO))  # a real compilation
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "xuav_jax.train", "--scene", "suburban", "--name", name, "--train.num_envs", "4",
+         "--train.iterations_per_call", "2", "--train.replay_capacity", "2000", "--sac.batch_size", "32",
+         "--train.learning_starts", "8", "--train.eval_every_steps", "0"],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert ckpt.exists(), proc.communicate()
+    time.sleep(0.5)  # inside the first call's compilation (a scene's takes >= 10 s on this CPU)
+    sent = time.time()
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=30)
+    took = time.time() - sent
+    assert proc.returncode == 128 + sig, err
+    assert took < 2.0, f"{took:.1f} s to stop"
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and f"stopped by {sig.name}" in lines[0] and "removed runs" in lines[0], err
+    assert not (tmp_path / "runs").exists(), "the run folder (and the runs folder it made) is removed"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [], "nothing else in the working folder (no MUJOCO_LOG.TXT)"
+
+
+class _FailingFirstCall(Exception):
+    pass
+
+
+def test_a_failure_in_the_first_call_leaves_no_run_folder(tmp_path, monkeypatch):
+    """An exception while the first training call runs (its compilation, say) removes the folder
+    the run made; a run that ends normally holds no empty file (no 0-byte TensorBoard file)."""
+    from xuav_jax.sac import loop
+
+    real = loop.make_trainer
+
+    def train_call(*_):
+        raise _FailingFirstCall("compilation failed")
+
+    def failing(*a, **k):
+        return real(*a, **k)._replace(train_call=train_call)
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(loop, "make_trainer", failing)
+    with pytest.raises(_FailingFirstCall):
+        train.main([*TOY, "--runs-dir", "runs", "--name", "failed"])
+    assert not (tmp_path / "runs").exists()
+    monkeypatch.setattr(loop, "make_trainer", real)
+    assert train.main([*TOY, "--runs-dir", "runs", "--name", "ok"]) == 0
+    files = [p for p in (tmp_path / "runs" / "ok").rglob("*") if p.is_file()]
+    assert any(p.name.startswith("events.out.tfevents") for p in files)
+    assert not [p.name for p in files if p.stat().st_size == 0]
+
+
+def test_a_failure_building_the_env_leaves_no_run_folder(tmp_path, monkeypatch):
+    from xuav_jax.sac import loop
+
+    def broken(*_):
+        raise RuntimeError("env build failed")
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(loop, "make_environments", broken)
+    with pytest.raises(RuntimeError, match="env build failed"):
+        train.main([*TOY, "--name", "x"])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_signal_while_a_run_holds_progress_lets_the_call_finish(capfd):
+    """In keep mode the watcher only says the call is being finished; the loop reads the signal."""
+    previous = signal.getsignal(signal.SIGINT)
+    with signals.Stopper() as stop:
+        stop.keep("finishing the current training call, then saving a checkpoint")
+        os.kill(os.getpid(), signal.SIGINT)
+        deadline = time.time() + 5
+        while stop.signal is None and time.time() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.2)  # the watcher's line
+        assert stop.signal == signal.SIGINT and signals.active() is stop
+    assert signals.active() is None and signal.getsignal(signal.SIGINT) is previous
+    assert "SIGINT: finishing the current training call" in capfd.readouterr().err
+
+
+def test_mujoco_writes_no_log_file_into_the_working_folder(tmp_path, monkeypatch):
+    from xuav_jax._quiet import mujoco
+
+    monkeypatch.chdir(tmp_path)
+    model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
+    data = mujoco.MjData(model)
+    data.qpos[0] = np.nan
+    mujoco.mj_step(model, data)  # MuJoCo warns: "Nan, Inf or huge value in QPOS"
+    assert data.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number == 1
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
