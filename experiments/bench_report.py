@@ -13,7 +13,6 @@ well under 100 ms; a 500-step video in at most a minute.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -26,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xuav_jax import cli
 from xuav_jax.explain.attribution import DEFAULT_METHOD
 from xuav_jax.files import portable_command
 
@@ -147,8 +147,8 @@ _PICK = """(cands) => {
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.bench_report", description=__doc__.split("\n\n")[0])
-    p.add_argument("--repeats", type=int, default=5, help="page opens timed per report")
+    p = cli.OneLineParser(prog="python -m experiments.bench_report", description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeats", type=cli.integer(1, 1000, "--repeats"), default=5, help="page opens timed per report")
     p.add_argument("--scenes", default="urban,suburban", help="reports to measure")
     p.add_argument("--out", default=str(RESULTS / "bench_report.json"), help="result JSON path")
     args = p.parse_args(argv)

@@ -16,13 +16,12 @@ flags/threads; equal ``final_sha256`` means the same policy.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import sys
 import time
 
-from xuav_jax import machine
+from xuav_jax import cli, machine
 
 
 def _sha(tree) -> str:
@@ -82,10 +81,10 @@ def run(steps: int, learning_starts: int, seed: int = 0) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.repro_check", description=__doc__.split("\n\n")[0])
-    p.add_argument("--steps", type=int, default=8000, help="env steps to train (default 8000)")
-    p.add_argument("--learning-starts", type=int, default=2000, help="env steps before updates (default 2000)")
-    p.add_argument("--seed", type=int, default=0)
+    p = cli.OneLineParser(prog="python -m experiments.repro_check", description=__doc__.split("\n\n")[0])
+    p.add_argument("--steps", type=cli.positive, default=8000, help="env steps to train (default 8000)")
+    p.add_argument("--learning-starts", type=cli.non_negative, default=2000, help="env steps before updates (default 2000)")
+    p.add_argument("--seed", type=cli.seed, default=0)
     p.add_argument("--label", default="", help="a name for this variation, stored in the JSON")
     p.add_argument("--out", help="also write the JSON here")
     args = p.parse_args(argv)

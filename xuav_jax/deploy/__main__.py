@@ -94,7 +94,7 @@ def build_parser() -> OneLineParser:
     p.add_argument("--reference", default=DEFAULT_REFERENCE,
                    help=f"{' or '.join(REFERENCES)} of the replayed recording, or 29 comma-separated values "
                         f"(default {DEFAULT_REFERENCE}; --image: vacant or 29 values)")
-    p.add_argument("--window-size", type=cli.integer(1, None, "--window-size"), default=5,
+    p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="frames per explained window (default 5 = 0.5 s at 10 Hz)")
     p.add_argument("--seed", type=cli.seed, default=0, help="--check: seed of the flights")
     p.add_argument("--gl", default="egl", help="offscreen OpenGL backend (egl, osmesa)")

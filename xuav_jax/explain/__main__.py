@@ -41,7 +41,7 @@ def build_parser() -> OneLineParser:
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="which evaluation recording")
     p.add_argument("--episode", type=cli.integer(0, None, "--episode"), default=0, help="episode index in the recording")
     p.add_argument("--window", type=cli.integer(0, None, "--window"), default=0, help="first step W of the window")
-    p.add_argument("--window-size", type=cli.integer(2, None, "--window-size"), default=5,
+    p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
                    help=f"attribution method (default {DEFAULT_METHOD}; gradient is the paper's)")

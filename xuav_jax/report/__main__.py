@@ -54,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", default=DEFAULT_REFERENCE,
                    help=f"what contributions are measured against: {' or '.join(REFERENCES)} (of the recording), "
                         f"or 29 comma-separated feature values (default {DEFAULT_REFERENCE})")
-    p.add_argument("--window-size", type=cli.integer(2, None, "--window-size"), default=5,
+    p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recording names)")

@@ -8,10 +8,11 @@ settings it reads: the camera, the goal distance and the goal table (``--set env
 
 from __future__ import annotations
 
-import os
+
 import sys
 
 from xuav_jax import cli
+from xuav_jax.files import atomic_write_bytes
 from xuav_jax.scenes import SCENE_KINDS, generate, scene_xml
 from xuav_jax.scenes.loading import SceneError
 
@@ -25,7 +26,7 @@ def build_parser() -> cli.OneLineParser:
     p = cli.OneLineParser(prog="python -m xuav_jax.scenes",
                           description="Generate a procedural scene as MJCF. The same kind and seed always give the same file.")
     p.add_argument("--kind", choices=SCENE_KINDS, help="scene kind (required unless --check)")
-    p.add_argument("--seed", type=cli.integer(0, cli.MAX_SEED, "seed"), default=0, help="layout seed (non-negative integer, default 0)")
+    p.add_argument("--seed", type=cli.seed, default=0, help="layout seed (0 <= seed < 2**32, as every command's; default 0)")
     p.add_argument("--out", help="output MJCF path (required unless --check)")
     p.add_argument("--check", metavar="PATH", help="validate an MJCF scene file instead of generating one")
     cli.add_config_arguments(p, Config(), prefixes=CHECK_READS)
@@ -42,16 +43,13 @@ def run(args) -> int:
         raise cli.UsageError("env settings are read by --check only; a generated scene depends on --kind and --seed alone")
     if args.kind is None or args.out is None:
         raise cli.UsageError("--kind and --out are required (or use --check PATH)")
+    out = cli.writable_file(args.out)  # before the work; made whole or not at all
     xml = scene_xml(args.kind, args.seed)
-    tmp = args.out + ".tmp"
     try:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(tmp, "w") as f:
-            f.write(xml)
-        os.replace(tmp, args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        cli.remove_stale_temps(out)
+        atomic_write_bytes(out, xml.encode())
     except OSError as e:
-        if os.path.isfile(tmp):
-            os.unlink(tmp)
         raise cli.UsageError(f"cannot write {args.out}: {e.strerror}") from None
     n = len(generate(args.kind, args.seed).primitives)
     print(f"wrote {args.out} ({args.kind}, seed {args.seed}, {n} obstacle geoms)")
