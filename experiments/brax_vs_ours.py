@@ -354,7 +354,7 @@ def _plot(result: dict, path: Path) -> None:
     ax.set_ylim(-0.02, 1.02)
     m = result["machine"]
     ax.set_title(f"suburban, {result['budget_s_per_learner']:.0f} s each, {m.get('cpu_model') or m.get('device', '')}"[:90], fontsize=9)
-    ax.legend(loc="upper left", fontsize=7)
+    ax.legend(loc="lower right", fontsize=7)
     ax.grid(alpha=0.3)
     fig.text(0.99, 0.01, "star: final policy, committed suburban scene, 100 episodes (our evaluator)", ha="right", fontsize=7)
     fig.tight_layout()
