@@ -31,6 +31,25 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         _write(Path(path), data)
 
 
+def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> None:
+    """A matplotlib figure as a whole file or none: ``fig.savefig`` into memory (the format from
+    ``path``'s suffix), then :func:`atomic_write_bytes`."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format=Path(path).suffix.lstrip(".") or "png", **savefig_kwargs)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def save_image(image, path: str | os.PathLike) -> None:
+    """A PIL image as a whole PNG (or the format of ``path``'s suffix) or none, as :func:`save_figure`."""
+    import io
+
+    buf = io.BytesIO()
+    image.save(buf, format=(Path(path).suffix.lstrip(".") or "png").upper().replace("JPG", "JPEG"))
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def _write(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:

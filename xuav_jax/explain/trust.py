@@ -82,7 +82,7 @@ BARS = {
 
 
 from xuav_jax.cli import UsageError  # noqa: E402  (a bad argument: one line, exit status 2)
-from xuav_jax.files import atomic_write_bytes  # noqa: E402
+from xuav_jax.files import atomic_write_bytes, save_figure  # noqa: E402
 
 # ------------------------------------------------------------------ data
 
@@ -664,7 +664,7 @@ def plot_curves(report: dict, kind: str, path: Path) -> None:
     fig.suptitle(f"{kind} curves, {report['explained_actions']} explained actions (solid: mean reference, "
                  "dashed: vacant)", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 0.97))
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 

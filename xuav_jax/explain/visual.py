@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from xuav_jax.explain.text import is_obstacle
+from xuav_jax.files import save_figure, save_image
 from xuav_jax.sim import depth, features
 
 
@@ -171,7 +172,7 @@ def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: st
     if lines:
         fig.text(0.02, 0.02, "\n".join(lines), fontsize=9, family="monospace", va="bottom")
     fig.tight_layout(rect=(0, 0.08 if lines else 0, 1, 1))
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -199,7 +200,7 @@ def plot_gradients(grads: np.ndarray, chosen: dict[str, list[int]], classes: dic
     axes[-1].set_xticklabels(features.FEATURE_NAMES, rotation=70, fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -233,4 +234,4 @@ def save_png(rgb: np.ndarray, path, scale: int = 4) -> None:
     """Write an RGB array as PNG, each pixel ``scale`` x ``scale`` (nearest), with Pillow."""
     from PIL import Image
 
-    Image.fromarray(rgb).resize((rgb.shape[1] * scale, rgb.shape[0] * scale), Image.NEAREST).save(path)
+    save_image(Image.fromarray(rgb).resize((rgb.shape[1] * scale, rgb.shape[0] * scale), Image.NEAREST), path)

@@ -21,7 +21,7 @@ import statistics
 import time
 from pathlib import Path
 
-from xuav_jax.files import locate
+from xuav_jax.files import locate, save_figure
 from xuav_jax.scenes.splits import PAPER, TABLE_ROWS
 
 FORMAT = "xuav_jax.recipe/1"
@@ -95,7 +95,7 @@ def plot(result: dict, path: Path) -> None:
     ax.set_title(f"{result['preset']} recipe, {len(result['seeds'])} seeds: dots = seeds, black = median, red dashed = the paper")
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 

@@ -15,7 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from xuav_jax.files import atomic_write_bytes
+from xuav_jax.files import atomic_write_bytes, save_figure
 from xuav_jax.flight import policy as policies
 from xuav_jax.flight import recording
 from xuav_jax.sim.env import OUTCOMES, EnvConfig, make_env
@@ -139,5 +139,5 @@ def plot_topview(model, rec: dict, path: Path, title: str) -> None:
     ax.legend(handles=handles, loc="upper right", fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

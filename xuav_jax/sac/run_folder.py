@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from xuav_jax import tree
+from xuav_jax.files import save_figure
 from xuav_jax.sac import checkpoint as ckpt
 
 CHECKPOINT = "checkpoint.msgpack"
@@ -251,5 +252,5 @@ def plot_curve(curve: dict, path: Path, title: str, evals: list[dict] | None = N
     ax.grid(alpha=0.3)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)

@@ -1,0 +1,43 @@
+"""The one writer: figures and images are whole files or none, with the usual mode."""
+
+import os
+import stat
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from xuav_jax.files import save_figure, save_image  # noqa: E402
+
+
+def test_a_figure_is_written_whole_with_the_usual_mode(tmp_path):
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    save_figure(fig, tmp_path / "f.png", dpi=50)
+    plt.close(fig)
+    data = (tmp_path / "f.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 500
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE((tmp_path / "f.png").stat().st_mode) == 0o666 & ~umask
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png"]  # no temporary file left
+
+
+def test_a_failing_figure_leaves_the_previous_file(tmp_path):
+    (tmp_path / "f.png").write_bytes(b"previous")
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    with pytest.raises(ValueError):
+        save_figure(fig, tmp_path / "f.png", dpi=-1)  # matplotlib refuses before a byte is written
+    plt.close(fig)
+    assert (tmp_path / "f.png").read_bytes() == b"previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png"]
+
+
+def test_an_image_is_written_whole(tmp_path):
+    save_image(Image.fromarray(np.zeros((4, 6, 3), np.uint8)), tmp_path / "i.png")
+    assert Image.open(tmp_path / "i.png").size == (6, 4)
