@@ -41,3 +41,32 @@ def test_a_failing_figure_leaves_the_previous_file(tmp_path):
 def test_an_image_is_written_whole(tmp_path):
     save_image(Image.fromarray(np.zeros((4, 6, 3), np.uint8)), tmp_path / "i.png")
     assert Image.open(tmp_path / "i.png").size == (6, 4)
+
+
+def test_a_resume_drops_the_abandoned_tensorboard_points(tmp_path):
+    """``truncate_events``: the events at or past the resumed step go from the file itself."""
+    import struct
+
+    from tensorboardX import SummaryWriter
+    from tensorboardX.proto.event_pb2 import Event
+
+    from xuav_jax.sac.run_folder import truncate_events
+
+    w = SummaryWriter(str(tmp_path))
+    for step in (10, 20, 30, 40):
+        w.add_scalar("x", float(step), step)
+    w.close()
+    (events,) = tmp_path.glob("events.out.tfevents.*")
+    assert truncate_events(events, 25) == 2
+
+    def steps(data):
+        out, i = [], 0
+        while i < len(data):
+            (n,) = struct.unpack("<Q", data[i:i + 8])
+            e = Event.FromString(data[i + 12:i + 12 + n])
+            out += [e.step] if e.summary.value else []
+            i += 16 + n
+        return out
+
+    assert steps(events.read_bytes()) == [10, 20]
+    assert truncate_events(events, 25) == 0

@@ -109,6 +109,9 @@ class RunFolder:
         # purge_step drops the events an abandoned run wrote after the checkpoint
         steps = int(np.asarray(carry[0].env_steps).reshape(-1)[0])
         self._purge_step = steps + 1 if resume else None
+        if resume:  # and the files themselves lose them, for readers other than TensorBoard
+            for events in sorted(self.dir.glob("events.out.tfevents.*")):
+                truncate_events(events, steps + 1)
         self._csv = (self.dir / "progress.csv").open("a", newline="")
         return carry, wall
 
@@ -254,3 +257,29 @@ def plot_curve(curve: dict, path: Path, title: str, evals: list[dict] | None = N
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)
+
+
+def truncate_events(path: Path, below_step: int) -> int:
+    """Rewrite the TensorBoard events file ``path`` without the events at ``step >= below_step``
+    (what a killed run wrote after the checkpoint a resume starts from); returns how many went.
+    Records are TFRecord frames (length, masked CRC-32C, an ``Event`` proto, masked CRC-32C),
+    copied whole, their CRCs with them."""
+    import struct
+
+    from tensorboardX.proto.event_pb2 import Event
+
+    data, kept, dropped, i = path.read_bytes(), bytearray(), 0, 0
+    while i + 12 <= len(data):
+        (n,) = struct.unpack("<Q", data[i:i + 8])
+        frame = data[i:i + 12 + n + 4]
+        if len(frame) < 12 + n + 4:
+            break  # a record cut by a kill: dropped with what follows
+        event = Event.FromString(frame[12:12 + n])
+        if event.step >= below_step and not event.HasField("file_version"):
+            dropped += 1
+        else:
+            kept += frame
+        i += 12 + n + 4
+    if dropped or i != len(data):
+        ckpt.atomic_write_bytes(path, bytes(kept))
+    return dropped
