@@ -123,6 +123,7 @@ def test_gpu_call_benchmark_flags_exist():
 
 
 @pytest.mark.slow
+@pytest.mark.end_to_end  # make bench as a user runs it (make, not python, in the subprocess)
 def test_make_bench_runs_exact_then_rays(tmp_path):
     """``make bench``'s own command line (ARGS at a tiny size), brute force included, as a user runs it."""
     out = tmp_path / "bench.json"
