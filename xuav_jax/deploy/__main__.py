@@ -161,23 +161,9 @@ def _policy(args, env_config, recorded: str | None = None):
 
 def _reference(text: str, rec: dict | None):
     """The attribution reference (29,): ``mean`` or ``vacant`` of the recording ``rec``, or 29 numbers."""
-    import numpy as np
+    from xuav_jax.explain.sources import parse_reference
 
-    from xuav_jax.explain.attribution import recording_mean, reference_vector
-    from xuav_jax.sim import features
-
-    value = text
-    if text not in REFERENCES:
-        try:
-            value = [float(v) for v in text.split(",")]
-        except ValueError:
-            raise UsageError(f"--reference must be {' or '.join(REFERENCES)} or 29 comma-separated numbers, "
-                             f"got {text!r}") from None
-    mean = recording_mean(rec["obs"], rec["length"]) if rec is not None else np.zeros(features.NUM_FEATURES)
-    try:
-        return reference_vector(value, mean)
-    except ValueError as e:
-        raise UsageError(f"--reference: {e}") from None
+    return parse_reference(text, rec)
 
 
 def _write(out: Path | None, payload: dict) -> None:

@@ -16,14 +16,16 @@ import numpy as np
 
 from xuav_jax.errors import UsageError
 from xuav_jax.explain.attribution import REFERENCES
+from xuav_jax.sim.features import FEATURE_NAMES
 from xuav_jax.flight.recording import RecordingError
 
 DEFAULT_FOLDER = Path("runs") / "eval"
 """default recordings: ``runs/eval/<scene>/episodes.npz`` (what ``python -m xuav_jax.eval`` writes)"""
 
 
-def parse_reference(text: str, rec: dict) -> np.ndarray:
-    """A reference: a name of :data:`REFERENCES` (of ``rec``) or 29 comma-separated numbers -> (29,)."""
+def parse_reference(text: str, rec: dict | None) -> np.ndarray:
+    """A reference: a name of :data:`REFERENCES` (of ``rec``; without a recording its mean is
+    zeros) or 29 comma-separated numbers -> (29,)."""
     from xuav_jax.explain.attribution import recording_mean, reference_vector
 
     value = text
@@ -34,7 +36,8 @@ def parse_reference(text: str, rec: dict) -> np.ndarray:
             raise UsageError(f"--reference must be {' or '.join(REFERENCES)} or 29 comma-separated numbers, "
                              f"got {text!r}") from None
     try:
-        return reference_vector(value, recording_mean(rec["obs"], rec["length"]))
+        mean = recording_mean(rec["obs"], rec["length"]) if rec is not None else np.zeros(len(FEATURE_NAMES))
+        return reference_vector(value, mean)
     except ValueError as e:
         raise UsageError(f"--reference: {e}") from None
 
