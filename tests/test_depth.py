@@ -192,16 +192,19 @@ def test_one_camera_object_every_method_and_noise_on_its_own_image(suburban_env)
     key = jax.random.PRNGKey(0)
     cams = {m: depth.Camera(dataclasses.replace(env.config.camera, method=m), env.tables, env.scene_model)
             for m in depth.METHODS}
-    plain = {m: np.asarray(jax.vmap(lambda p, y, c=c: c.features(p, y)[0])(xy, yaw)) for m, c in cams.items()}
+
+    def grid(c, noise=None):  # jitted: eager vmap of a camera runs op by op (minutes on this CPU)
+        one = (lambda p, y: c.features(p, y)[0]) if noise is None else (lambda p, y: c.features(p, y, noise, key)[0])
+        return np.asarray(jax.jit(jax.vmap(one))(xy, yaw))
+
+    plain = {m: grid(c) for m, c in cams.items()}
     np.testing.assert_allclose(plain["rays_bruteforce"], plain["rays"], atol=1e-4)
     assert np.abs(plain["exact"] - plain["rays"]).max() > 0 and plain["rays"].any()  # two methods, seen obstacles
     clamp_only = DepthNoiseConfig(max_range=1e3)  # enabled, but changes no pixel within the 20 m range
     noisy = DepthNoiseConfig(range_noise=0.01, dropout=0.3)
+    changed = {}
     for m, c in cams.items():
-        same = np.asarray(jax.vmap(lambda p, y: c.features(p, y, clamp_only, key)[0])(xy, yaw))
-        np.testing.assert_allclose(same, plain[m], atol=1e-5, err_msg=m)
-        changed = np.asarray(jax.vmap(lambda p, y: c.features(p, y, noisy, key)[0])(xy, yaw))
-        assert np.abs(changed - plain[m]).max() > 1e-3, m
-    rays_noisy = np.asarray(jax.vmap(lambda p, y: cams["rays"].features(p, y, noisy, key)[0])(xy, yaw))
-    exact_noisy = np.asarray(jax.vmap(lambda p, y: cams["exact"].features(p, y, noisy, key)[0])(xy, yaw))
-    assert not np.array_equal(rays_noisy, exact_noisy)
+        np.testing.assert_allclose(grid(c, clamp_only), plain[m], atol=1e-5, err_msg=m)
+        changed[m] = grid(c, noisy)
+        assert np.abs(changed[m] - plain[m]).max() > 1e-3, m
+    assert not np.array_equal(changed["rays"], changed["exact"])
