@@ -158,6 +158,13 @@ EVAL = [
     (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
     (["--scene-seed", "4294967296"], "--scene-seed must be an integer in [0, 4294967295]"),
     (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
+    (["--set", "env.camera.grid_rows=0"], "env.camera.grid_rows and grid_cols must be whole numbers >= 1"),
+    (["--env.camera.grid_cols", "-2"], "(the depth grid's rows and columns), got 5 x -2"),
+    (["--set", "env.camera.grid_rows=5000"], "a 5000 x 5 depth grid has more cells than the camera has pixels"),
+    (["--set", "env.camera.grid_rows=500"], "is larger than its sensor (1242 x 2208)"),
+    (["--set", "env.camera.grid_cols=7", "env.camera.method=rays"], "col_groups (5) must divide the ray columns"),
+    (["--set", "env.camera.grid_rows=7", "env.camera.grid_cols=7"],
+     "was trained on a 5x5 depth grid but the environment has 7x7: pass --set env.camera.grid_rows=5"),
 ]
 
 EXPLAIN = [
@@ -190,6 +197,9 @@ EXPLAIN = [
     (["--recording", "{files}/good.npz", "--set", "env.reward.alpha9=1"], "unknown config field 'env.reward.alpha9'"),
     (["--recording", "{files}/good.npz", "--env.camera.fov_h_deg", "200"], "fov_h_deg must be in (0, 180)"),
     (["--recording", "{files}/good.npz", "--set", "env.scene_seed=2"], "env.scene_seed is set by the recording here"),
+    (["--recording", "{files}/good.npz", "--set", "env.camera.grid_rows=3", "env.camera.grid_cols=3"],
+     "good.npz is of a 5x5 depth grid but the environment has 3x3"),
+    (["--recording", "{files}/good.npz", "--set", "env.camera.grid_rows=0"], "grid_rows and grid_cols must be whole"),
     (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
     (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
 ]
@@ -207,6 +217,8 @@ REPORT = [
     (["--recording", "{files}/nan_obs.npz"], "nan_obs.npz has non-finite obs (episode 0, step 0)"),
     (["--recording", "{files}/outcome_9.npz"], "outcome_9.npz has outcome 9 for episode 1"),
     (["--recording", "{files}/nan_obs.npz", "--out", "{files}/new/r.html"], "has non-finite obs"),
+    (["--recording", "{files}/good.npz", "--set", "env.camera.grid_rows=7", "env.camera.grid_cols=7"],
+     "is of a 5x5 depth grid but the environment has 7x7"),
     (["--recording", "{files}/good.npz", "--out", "/proc/r.html"], "cannot write /proc/r.html: /proc is not writable"),
     (["--recording", "{files}/good.npz", "--out", "{files}/a_file/r.html"], "a_file is not a folder"),
     (["--recording", "{files}/good.npz", "--out", "{files}"], "it is a folder"),
@@ -271,6 +283,8 @@ RELEASE = [
     (["ship", "--run", "{files}/good_run", "--env.max_steps", "9"], "unrecognized arguments"),
     (["seeds", "--sac.batch_size", "x"], "sac.batch_size must be an int"),
     (["seeds", "--set", "train.seed=3"], "train.seed is set by --seeds here"),
+    (["seeds", "--set", "env.camera.grid_cols=0"], "grid_rows and grid_cols must be whole numbers >= 1"),
+    (["table", "--set", "env.camera.grid_rows=7", "env.camera.grid_cols=7"], "was trained on a 5x5 depth grid"),
 ]
 
 TRUST = [
@@ -301,6 +315,8 @@ DEPLOY = [
     (["--replay", "{files}/good.npz", "--set", "env.camera.depth_range=30"], "was trained with camera.depth_range 20.0"),
     (["--replay", "{files}/good.npz", "--env.camera.forward_offset", "0.5"], "was trained with camera.forward_offset 0.2"),
     (["--replay", "{files}/good.npz", "--set", "env.scene=urban"], "env.scene is set by the recording"),
+    (["--replay", "{files}/good.npz", "--set", "env.camera.grid_rows=3", "env.camera.grid_cols=3"],
+     "is of a 5x5 depth grid but the environment has 3x3"),
     (["--replay", "{files}/good.npz", "--episodes", "9"], "episodes 0..3"),
     (["--replay", "{files}/truncated.npz"], "not a readable episodes.npz"),
     (["--replay", "{files}/good.npz", "--out", "/proc/nope/r.json"], "cannot write /proc/nope/r.json"),

@@ -82,16 +82,22 @@ def recording_for(scene: str, recording: str | None = None, checkpoint: str | No
     from xuav_jax.flight.table import evaluate
     from xuav_jax.sim.env import EnvConfig
 
-    rec, path, chosen, why = sources.find(scene, recording, checkpoint)
+    config = tree.apply(Config(env=EnvConfig(scene=scene)), overrides, allowed=("env.",)).env
+    rec, path, chosen, why = sources.find(scene, recording, checkpoint, config.camera.layout)
     if not why:
         return rec, path, chosen
     cli.writable_folder(path.parent)  # before the evaluation is flown
     what = "" if episode is None else f" to re-simulate episode {episode}"
-    reason = f"no recording at {path}" if why == "missing" else f"the recording at {path} was flown by other weights than {chosen}"
+    reason = {"missing": f"no recording at {path}",
+              "other grid": f"the recording at {path} is of another depth grid than {config.camera.layout}"
+              }.get(why, f"the recording at {path} was flown by other weights than {chosen}")
     print(f"{reason}: re-running the evaluation ({episodes} episodes, seed {seed}){what} ...", file=sys.stderr)
-    config = tree.apply(Config(env=EnvConfig(scene=scene)), overrides, allowed=("env.",)).env
     cli.remove_stale_temps(path)
-    evaluate(config, episodes, seed, "sac", chosen if why == "other weights" else checkpoint, path.parent, quiet=True, plot=False)
+    if why == "other grid":  # the policy the recording names flew another grid: the one asked for, or the shipped one
+        from xuav_jax.flight.policy import default_policy
+
+        chosen = checkpoint or str(default_policy())
+    evaluate(config, episodes, seed, "sac", chosen if why != "missing" else checkpoint, path.parent, quiet=True, plot=False)
     return sources.read(path), path, chosen
 
 

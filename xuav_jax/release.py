@@ -99,7 +99,8 @@ def _finished_run(run: Path) -> tuple[dict, dict]:
     if bad:
         raise cli.UsageError(f"{path} has an invalid {', '.join(bad)}: {_SHIP_HINT}")
     try:
-        params, card = load_policy_params(run / "policy", features.NUM_FEATURES, features.NUM_ACTIONS)
+        # the shipped policy flies the default env: its 5 x 5 grid
+        params, card = load_policy_params(run / "policy", action_size=features.NUM_ACTIONS, layout=features.DEFAULT_LAYOUT)
     except CheckpointError as e:
         raise cli.UsageError(f"{e}: {_SHIP_HINT}") from None
     import jax
@@ -108,7 +109,7 @@ def _finished_run(run: Path) -> tuple[dict, dict]:
     if not all(np.issubdtype(a.dtype, np.number) and np.isfinite(a).all() for a in leaves):
         raise cli.UsageError(f"policy {run / 'policy.msgpack'} has non-finite weights: {_SHIP_HINT}")
     try:
-        action = numpy_forward(jax.device_get(params), np.zeros((1, features.NUM_FEATURES), np.float32))
+        action = numpy_forward(jax.device_get(params), np.zeros((1, features.DEFAULT_LAYOUT.num_features), np.float32))
         works = action.shape == (1, features.NUM_ACTIONS) and bool(np.isfinite(action).all())
     except (KeyError, TypeError, ValueError):
         works = False
@@ -217,9 +218,9 @@ def run_seeds(args) -> int:
         raise cli.UsageError(f"--name {name!r} must be a plain folder name inside --runs-dir (no '/', not starting with '.')")
     run_dir = Path(args.runs_dir) / name
     out = Path(args.out or Path("results") / f"seeds_{args.preset}_recipe")
-    from xuav_jax.sim.features import NUM_ACTIONS, NUM_FEATURES
+    from xuav_jax.sim.features import NUM_ACTIONS
 
-    check_replay_fits(config.train.replay_capacity, len(args.seeds), NUM_FEATURES, NUM_ACTIONS)
+    check_replay_fits(config.train.replay_capacity, len(args.seeds), config.env.camera.layout.num_features, NUM_ACTIONS)
     cli.writable_folder(run_dir)
     cli.writable_folder(out.parent)
     resume = (run_dir / "checkpoint.msgpack").is_file()

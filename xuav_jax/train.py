@@ -166,9 +166,10 @@ def run(args) -> int:
     config, env_name, run_dir = resolve(args, lead)
     check_split(config.train, config.sac, mesh.size)
     from xuav_jax.sac.replay import check_replay_fits
-    from xuav_jax.sim.features import NUM_ACTIONS, NUM_FEATURES
+    from xuav_jax.sim.features import NUM_ACTIONS
 
-    check_replay_fits(config.train.replay_capacity // mesh.size, 1, NUM_FEATURES, NUM_ACTIONS, mesh.devices.flat[0])
+    check_replay_fits(config.train.replay_capacity // mesh.size, 1, config.env.camera.layout.num_features, NUM_ACTIONS,
+                      mesh.devices.flat[0])
     if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
         raise cli.UsageError(f"--result-json {args.result_json}: its folder does not exist")
     if args.result_json:

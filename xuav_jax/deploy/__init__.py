@@ -1,15 +1,16 @@
-"""A metric depth image plus goal and odometry -> the 29 features, as the env computes them.
+"""A metric depth image plus goal and odometry -> the features, as the env computes them.
 
-The env's camera (:mod:`xuav_jax.sim.depth`) gives each of the 5x5 cells the closest *planar*
-depth (metres along the optical axis) of anything in the cell's view volume: columns are
-equiangular in azimuth (five 22 deg bands of the 110 deg), rows uniform in ``z / x`` over
+The env's camera (:mod:`xuav_jax.sim.depth`) gives each cell of its depth grid (``grid_rows x
+grid_cols``, 5 x 5 by default) the closest *planar* depth (metres along the optical axis) of
+anything in the cell's view volume: columns are equiangular in azimuth (five 22 deg bands of the
+110 deg for 5 x 5), rows uniform in ``z / x`` over
 ``+-tan(35 deg)`` (pinhole rows), the cell the cone ``u[j+1] <= y/x <= u[j], w[i+1] <= z/x <=
 w[i]`` (:func:`xuav_jax.sim.depth.image_edges`).  A real depth camera (ZED 2, MuJoCo's
 offscreen depth render) is a pinhole camera: pixel ``(r, c)`` looks along ``y / x = -(c - cx)
 / fx``, ``z / x = -(r - cy) / fy``.  :class:`DepthGrid` gives each cell the pixels whose
 footprint (centre +- half a pixel) meets the cell's cone, so the one pixel straddling a cell
-edge counts on both sides, as the exact camera counts a point on an edge plane (the column
-bands are of unequal pixel widths: 349, 205, 176, 205, 349 at 1280 px), takes each cell's
+edge counts on both sides, as the exact camera counts a point on an edge plane (the five
+column bands of 5 x 5 are of unequal pixel widths: 349, 205, 176, 205, 349 at 1280 px), takes each cell's
 minimum and encodes it as the env does: ``(20 - d) / 20`` for ``d <= 20`` m, 0 (vacant)
 beyond (:mod:`xuav_jax.sim.features`).  A pixel reports the depth at its centre ray, so what
 lies wholly between pixel centres (a sliver of a pole's edge in a cell) is missed: the check
@@ -107,7 +108,7 @@ def _bands(centres: np.ndarray, edges: np.ndarray, what: str, pixel: float) -> t
     v, e = -centres, -np.asarray(edges, np.float64)  # increasing
     inner = np.searchsorted(v, e, side="left")  # first pixel centre at or past each edge
     if np.any(np.diff(inner) < 1):
-        raise DepthImageError(f"the image is too coarse: some {what} band of the 5x5 grid holds no pixel centre "
+        raise DepthImageError(f"the image is too coarse: some {what} band of the depth grid holds no pixel centre "
                               f"({np.diff(inner).tolist()} pixels per band)")
     first = np.searchsorted(v + half, e[:-1], side="right")  # first footprint reaching past the band's start
     end = np.searchsorted(v - half, e[1:], side="left")  # one past the last footprint starting before its end
@@ -115,7 +116,7 @@ def _bands(centres: np.ndarray, edges: np.ndarray, what: str, pixel: float) -> t
 
 
 class DepthGrid:
-    """Depth image (height, width) -> the 25 depth features (25,), as the env's camera.
+    """Depth image (height, width) -> the depth features (grid_rows * grid_cols,), as the env's camera.
 
     ``intrinsics`` is the image's camera, ``camera`` the env's (:class:`xuav_jax.sim.depth.CameraConfig`:
     its field of view and range), ``kind`` ``planar`` (z-buffer depth, the default) or ``ray``.
@@ -129,7 +130,7 @@ class DepthGrid:
         if kind not in KINDS:
             raise DepthImageError(f"depth kind must be one of {', '.join(KINDS)}, got {kind!r}")
         self.intrinsics, self.camera, self.kind = intrinsics, camera, kind
-        u_edges, w_edges = depth.image_edges(camera, features.GRID_ROWS, features.GRID_COLS)
+        u_edges, w_edges = depth.image_edges(camera, camera.grid_rows, camera.grid_cols)
         u, w = intrinsics.slopes()
         self.col_bands = _bands(u, u_edges, "horizontal", 1.0 / intrinsics.fx)
         self.row_bands = _bands(w, w_edges, "vertical", 1.0 / intrinsics.fy)
@@ -169,7 +170,7 @@ class DepthGrid:
         return image
 
     def closest(self, image) -> np.ndarray:
-        """Closest planar depth per cell (5, 5), metres (inf where the image holds none), checked
+        """Closest planar depth per cell (grid_rows, grid_cols), metres (inf where the image holds none), checked
         (:meth:`validate`, and no finite closest depth beyond :data:`MAX_FINITE_DEPTH`)."""
         image = self.validate(image)
         sub = image[self._rows, self._cols]
@@ -184,7 +185,7 @@ class DepthGrid:
         return cells
 
     def __call__(self, image) -> np.ndarray:
-        """The 25 depth features (25,) float32, ``Depth_11 .. Depth_55`` (the env's ``encode_depth``)."""
+        """The depth features (grid_rows * grid_cols,) float32, row-major (the env's ``encode_depth``)."""
         closest = self.closest(image).reshape(-1)
         r = self._range
         return np.where(closest <= r, (r - closest) / r, np.float32(0.0)).astype(np.float32)
@@ -216,5 +217,5 @@ def state_features(xy, yaw, goal, speed, yaw_rate, goal_distance: float = featur
 
 def observation(grid: DepthGrid, image, goal, xy, yaw, speed, yaw_rate,
                 goal_distance: float = features.GOAL_DISTANCE) -> np.ndarray:
-    """The 29 features (29,) float32 in :data:`xuav_jax.sim.features.FEATURE_NAMES` order."""
+    """The features (F,) float32 in the order of ``grid.camera.layout.names``."""
     return np.concatenate([grid(image), state_features(xy, yaw, goal, speed, yaw_rate, goal_distance)])

@@ -13,7 +13,7 @@ Three modes:
   the env's exact camera at every ``--every``-th pose (:mod:`xuav_jax.deploy.check`);
   ``--out FILE.json`` keeps the measurement, with the command that made it.
 * ``--image FILE.npy --goal X,Y --odometry X,Y,YAW,SPEED,YAW_RATE``: one depth image (float
-  metres, ``--resolution``, ``--kind planar|ray``) -> the 29 features, the command and the
+  metres, ``--resolution``, ``--kind planar|ray``) -> the features, the command and the
   explanation of that one frame.
 
 Odometry is in the env's frame: metres, heading and yaw rate counter-clockwise (radians,
@@ -92,8 +92,8 @@ def build_parser() -> OneLineParser:
     p.add_argument("--method", default=None, choices=tuple(METHODS),
                    help=f"attribution (default {DEFAULT_METHOD}; --image: gradient, the paper's, which needs no reference)")
     p.add_argument("--reference", default=DEFAULT_REFERENCE,
-                   help=f"{' or '.join(REFERENCES)} of the replayed recording, or 29 comma-separated values "
-                        f"(default {DEFAULT_REFERENCE}; --image: vacant or 29 values)")
+                   help=f"{' or '.join(REFERENCES)} of the replayed recording, or one comma-separated value per "
+                        f"feature, 29 for the 5x5 grid (default {DEFAULT_REFERENCE}; --image: vacant or the values)")
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="frames per explained window (default 5 = 0.5 s at 10 Hz)")
     p.add_argument("--seed", type=cli.seed, default=0, help="--check: seed of the flights")
@@ -154,16 +154,16 @@ def _policy(args, env_config, recorded: str | None = None):
     path = args.checkpoint or (str(named) if named is not None and named.is_file() else str(default_policy()))
     if not Path(path).is_file():
         raise UsageError(f"checkpoint {path} does not exist")
-    fn, card = load_policy(path, features.NUM_FEATURES, features.NUM_ACTIONS)
+    fn, card = load_policy(path, action_size=features.NUM_ACTIONS, layout=env_config.camera.layout)
     check_card(card, env_config, f"policy {path}")
     return fn, path
 
 
-def _reference(text: str, rec: dict | None):
-    """The attribution reference (29,): ``mean`` or ``vacant`` of the recording ``rec``, or 29 numbers."""
+def _reference(text: str, rec: dict | None, layout):
+    """The attribution reference (F,): ``mean`` or ``vacant`` of the recording ``rec``, or F numbers."""
     from xuav_jax.explain.sources import parse_reference
 
-    return parse_reference(text, rec)
+    return parse_reference(text, rec, layout)
 
 
 def _write(out: Path | None, payload: dict) -> None:
@@ -205,7 +205,8 @@ def _check(args, out, command: str) -> int:
     path = args.checkpoint or str(default_policy())
     if not Path(path).is_file():
         raise UsageError(f"checkpoint {path} does not exist")
-    check_card(load_policy_params(path, features.NUM_FEATURES, features.NUM_ACTIONS)[1], config, f"policy {path}")
+    check_card(load_policy_params(path, action_size=features.NUM_ACTIONS, layout=config.camera.layout)[1], config,
+               f"policy {path}")
     intr = _intrinsics(args, config.camera)
     print(f"check: {episodes} episodes per scene of {', '.join(scenes)}, every {args.every}th pose, "
           f"{intr.width}x{intr.height} depth images ...", file=sys.stderr)
@@ -245,8 +246,9 @@ def _replay(args, out, command: str) -> int:
     if max(episodes) >= n:
         raise UsageError(f"episode {max(episodes)} is not in {args.replay} (episodes 0..{n - 1})")
     config = _env_config(args, scene=scene, scene_seed=None if seed < 0 else seed)
+    recording.check_layout(rec, config.camera.layout, args.replay)
     method = get_method(args.method or DEFAULT_METHOD)
-    reference = _reference(args.reference, rec) if method.uses_reference else None
+    reference = _reference(args.reference, rec, config.camera.layout) if method.uses_reference else None
     policy_fn, path = _policy(args, config, str(rec.get("checkpoint", "")) or None)
     intr = _intrinsics(args, config.camera)
     grid = DepthGrid(intr, config.camera)
@@ -268,14 +270,14 @@ def _replay(args, out, command: str) -> int:
             image = renderer(rec["xy"][t, k], rec["yaw"][t, k])
             t1 = time.perf_counter()
             frame = pilot(image, rec["goal"][k], rec["xy"][t, k], rec["yaw"][t, k],
-                          obs_rec[features.IDX_VELOCITY] * features.V_MAX, -obs_rec[features.IDX_YAW_RATE] * features.OMEGA_MAX)
+                          obs_rec[features.VELOCITY] * features.V_MAX, -obs_rec[features.YAW_RATE] * features.OMEGA_MAX)
             t2 = time.perf_counter()
             render_s.append(t1 - t0)
             latency.append(t2 - t1)
             for key, v in frame.seconds.items():
                 parts[key].append(v)
             action_gap.append(float(np.abs(frame.action - rec["action"][t, k]).max()))
-            cells = slice(0, features.NUM_DEPTH)
+            cells = slice(0, config.camera.layout.num_depth)
             obs_gap.append(float(np.abs(frame.obs[cells] - obs_rec[cells]).max()) * config.camera.depth_range)
             if not args.quiet:
                 print(frame.line(), flush=True)
@@ -336,9 +338,10 @@ def _image(args) -> int:
     reference = None
     if method.uses_reference:
         if args.reference == "mean":
-            raise UsageError(f"--image has no recording to take a mean of: pass --reference with 29 values, or vacant "
+            raise UsageError(f"--image has no recording to take a mean of: pass --reference with "
+                             f"{config.camera.layout.num_features} values, or vacant "
                              f"(all zero), for --method {method.name}")
-        reference = _reference(args.reference, None)
+        reference = _reference(args.reference, None, config.camera.layout)
     path = Path(args.image)
     if not path.is_file():
         raise DepthImageError(f"depth image {path} does not exist")
@@ -355,7 +358,7 @@ def _image(args) -> int:
     pilot = Pilot(policy_fn, grid, reference, method.name, 1, config.goal_distance)
     x, y, yaw, speed, yaw_rate = args.odometry
     frame = pilot(image, args.goal, (x, y), yaw, speed, yaw_rate)
-    print("features: " + ", ".join(f"{n} {v:.3f}" for n, v in zip(features.FEATURE_NAMES, frame.obs)))
+    print("features: " + ", ".join(f"{n} {v:.3f}" for n, v in zip(config.camera.layout.names, frame.obs)))
     print(f"command: {frame.velocity:.2f} m/s, {frame.yaw_rate_deg:+.1f} deg/s (positive = right)")
     for line in frame.explanation.lines:
         print(line)

@@ -3,7 +3,7 @@
 The shipped policy flies ``episodes`` episodes per scene (:func:`xuav_jax.sim.rollout.run_episodes`,
 ``record=True``); at every ``every``-th recorded pose MuJoCo's offscreen renderer draws the
 depth image (:class:`~xuav_jax.deploy.render.DepthRenderer`, 1280 x 720 at 110 x 70 deg by
-default), :class:`~xuav_jax.deploy.DepthGrid` turns it into the 25 depth features, and each is
+default), :class:`~xuav_jax.deploy.DepthGrid` turns it into the depth features (25 for the 5 x 5 grid), and each is
 compared with the env's exact camera at the same pose (:func:`xuav_jax.sim.depth.grid_features`).
 A cell's error is ``|min(d_image, 20) - min(d_env, 20)|`` in metres (a vacant cell counts as
 20 m: the feature difference times 20).  The bars (issue 26 item 5): within 0.1 m in at least
@@ -40,7 +40,8 @@ def measure(scenes=("suburban", "urban"), episodes: int = 4, every: int = 5, see
     from xuav_jax.sim.rollout import run_episodes
 
     intrinsics = intrinsics or Intrinsics.from_fov(1280, 720)
-    policy_fn, desc = policy.load("sac", checkpoint)
+    layout = (env_config or EnvConfig()).camera.layout
+    policy_fn, desc = policy.load("sac", checkpoint, layout)
     per_scene, all_err, all_env, all_img, worst = {}, [], [], [], []
     for scene in scenes:
         env = make_env(dataclasses.replace(env_config or EnvConfig(), scene=scene))
@@ -59,7 +60,7 @@ def measure(scenes=("suburban", "urban"), episodes: int = 4, every: int = 5, see
             f = grid(image)
             t2 = time.perf_counter()
             g = np.asarray(exact(jnp.asarray(xy, jnp.float32), jnp.float32(yaw)))
-            obs_gap = max(obs_gap, float(np.abs(g - rec["obs"][t, k, :features.NUM_DEPTH]).max()))
+            obs_gap = max(obs_gap, float(np.abs(g - rec["obs"][t, k, :layout.num_depth]).max()))
             f_env.append(g)
             f_img.append(f)
             render_s.append(t1 - t0)
@@ -77,9 +78,9 @@ def measure(scenes=("suburban", "urban"), episodes: int = 4, every: int = 5, see
                             "render_ms_median": 1e3 * float(np.median(render_s)),
                             "features_ms_median": 1e3 * float(np.median(grid_s))}
         for i in np.argsort(-err.reshape(-1))[:5]:
-            p, c = divmod(int(i), features.NUM_DEPTH)
+            p, c = divmod(int(i), layout.num_depth)
             k, t = poses[p]
-            worst.append({"scene": scene, "episode": k, "step": t, "cell": features.FEATURE_NAMES[c],
+            worst.append({"scene": scene, "episode": k, "step": t, "cell": layout.names[c],
                           "error_m": float(err[p, c]), "env_depth_m": _metres(d_env[p, c]),
                           "image_depth_m": _metres(d_img[p, c])})
         all_err.append(err)
@@ -101,7 +102,7 @@ def _metres(d) -> float | None:
 
 
 def _summary(err: np.ndarray, d_env: np.ndarray, d_img: np.ndarray) -> dict:
-    """Shares and counts over cells (poses, 25)."""
+    """Shares and counts over cells (poses, cells)."""
     near = d_env < 10.0
     return {"cells": int(err.size), "within_0_1m": float((err <= 0.1).mean()),
             "error_p99_m": float(np.quantile(err, 0.99)), "error_max_m": float(err.max()),

@@ -1,6 +1,6 @@
 """Frame in, command and explanation out: :class:`Pilot`, and the check that a policy's card fits.
 
-Each frame (depth image + goal + odometry) becomes the 29 features (:mod:`xuav_jax.deploy`),
+Each frame (depth image + goal + odometry) becomes the features (:mod:`xuav_jax.deploy`),
 the deterministic action of the policy, its command (``v = (a0 + 1) / 2 * 8`` m/s, ``omega =
 a1 * 80`` deg/s, positive = right) and the explanation of the window of the last ``window``
 frames (paper IV: 5 = 0.5 s at 10 Hz), by the explanation machinery itself
@@ -31,7 +31,8 @@ class CardMismatchError(UserError):
 
 def check_card(card: dict, env_config, name: str = "the policy") -> None:
     """``CardMismatchError`` unless the card's env has this env's camera (field of view, range,
-    mount) and goal distance: what the 29 features depend on."""
+    mount) and goal distance: what the features depend on.  (The depth grid is checked where the
+    policy loads: :class:`xuav_jax.sac.GridMismatchError`.)"""
     env = (card.get("config") or {}).get("env") if isinstance(card, dict) else None
     if not isinstance(env, dict) or not isinstance(env.get("camera"), dict):
         raise CardMismatchError(f"the card of {name} records no env config: cannot check it fits this camera")
@@ -50,7 +51,7 @@ class Frame:
     """What one frame gave."""
 
     step: int
-    obs: np.ndarray  # (29,)
+    obs: np.ndarray  # (F,)
     action: np.ndarray  # (2,) in [-1, 1]
     velocity: float  # m/s
     yaw_rate_deg: float  # deg/s, positive = right
@@ -69,8 +70,9 @@ class Frame:
 class Pilot:
     """The deterministic policy and its explanation over the last ``window`` frames, one frame at a time.
 
-    ``policy_fn(obs (..., 29)) -> action (..., 2)`` (:func:`xuav_jax.flight.policy.load`),
-    ``grid`` a :class:`~xuav_jax.deploy.DepthGrid`, ``reference`` (29,) what the attribution
+    ``policy_fn(obs (..., F)) -> action (..., 2)`` (:func:`xuav_jax.flight.policy.load`),
+    ``grid`` a :class:`~xuav_jax.deploy.DepthGrid` (its camera's depth grid gives ``F``),
+    ``reference`` (F,) what the attribution
     ``method`` measures against (any but ``gradient`` needs one).
     """
 
@@ -81,6 +83,7 @@ class Pilot:
         from xuav_jax.explain.attribution import DEFAULT_METHOD, make_attribution
 
         self.grid, self.window, self.goal_distance = grid, int(window), goal_distance
+        self.layout = grid.camera.layout
         self.method = method or DEFAULT_METHOD
         self._act = jax.jit(policy_fn)
         self._attribute = make_attribution(policy_fn, self.method, reference)
@@ -88,9 +91,9 @@ class Pilot:
         self._actions = collections.deque(maxlen=self.window)
         self.steps = 0
         # compile both now, not on the first frames
-        zero = np.zeros(features.NUM_FEATURES, np.float32)
+        zero = np.zeros(self.layout.num_features, np.float32)
         np.asarray(self._act(zero))
-        np.asarray(self._attribute(np.zeros((self.window, features.NUM_FEATURES), np.float32)))
+        np.asarray(self._attribute(np.zeros((self.window, self.layout.num_features), np.float32)))
 
     def reset(self) -> None:
         """A new flight: the window starts empty."""
@@ -114,7 +117,8 @@ class Pilot:
         self._actions.append(action)
         explanation = None
         if len(self._obs) == self.window:
-            explanation = explain_window(self._attribute, np.stack(self._obs), np.stack(self._actions), 0, self.window)
+            explanation = explain_window(self._attribute, np.stack(self._obs), np.stack(self._actions), 0, self.window,
+                                         layout=self.layout)
         t3 = time.perf_counter()
         frame = Frame(self.steps, obs, action, float(velocity_command(action[0])), float(yaw_rate_command_deg(action[1])),
                       explanation, {"features": t1 - t0, "policy": t2 - t1, "explanation": t3 - t2})

@@ -32,11 +32,12 @@ class WindowExplanation:
 
     start: int
     size: int
-    gradients: np.ndarray  # (2, 29) window-mean attribution (the paper's gradient by default)
-    values: np.ndarray  # (29,) features at the window's first step
+    gradients: np.ndarray  # (2, F) window-mean attribution (the paper's gradient by default)
+    values: np.ndarray  # (F,) features at the window's first step
     classes: dict  # action name -> class
     chosen: dict  # action name -> chosen feature indices
     lines: list  # the textual explanation, one line per action
+    layout: features.FeatureLayout = features.DEFAULT_LAYOUT  # the depth grid: names the features
 
     @property
     def distinguishable(self) -> bool:
@@ -44,13 +45,14 @@ class WindowExplanation:
         return any(c != NONE for c in self.classes.values())
 
     def to_json(self) -> dict:
+        names = self.layout.names
         return {
             "window": [self.start, self.start + self.size - 1],
             "classes": self.classes,
             "text": self.lines,
-            "chosen": {k: [features.FEATURE_NAMES[i] for i in v] for k, v in self.chosen.items()},
-            "feature_values": dict(zip(features.FEATURE_NAMES, map(float, self.values))),
-            "attributions": {name: dict(zip(features.FEATURE_NAMES, map(float, row)))
+            "chosen": {k: [names[i] for i in v] for k, v in self.chosen.items()},
+            "feature_values": dict(zip(names, map(float, self.values))),
+            "attributions": {name: dict(zip(names, map(float, row)))
                              for name, row in zip(features.ACTION_NAMES, self.gradients)},
         }
 
@@ -80,20 +82,25 @@ def nearest_windows(starts: list[int], w: int) -> list[int]:
 
 
 def explain_window(attribute: Callable, obs: np.ndarray, actions: np.ndarray, start: int, size: int = DEFAULT_WINDOW,
-                   cfg: ClassConfig = ClassConfig()) -> WindowExplanation:
+                   cfg: ClassConfig = ClassConfig(), layout: features.FeatureLayout = features.DEFAULT_LAYOUT
+                   ) -> WindowExplanation:
     """Explain steps ``start .. start + size - 1`` of one episode.
 
-    ``obs`` (T, 29) and ``actions`` (T, 2) are the episode's recording; ``attribute`` maps
-    the window's observations (size, 29) to its attribution (2, 29), e.g.
+    ``obs`` (T, F) and ``actions`` (T, 2) are the episode's recording, of the depth grid
+    ``layout`` (the env's, ``env.layout``; ``ValueError`` if ``F`` is not its feature count);
+    ``attribute`` maps the window's observations (size, F) to its attribution (2, F), e.g.
     :func:`xuav_jax.explain.attribution.make_attribution`.
     """
+    if np.shape(obs)[-1] != layout.num_features:
+        raise ValueError(f"observations of {np.shape(obs)[-1]} features do not fit the {layout} depth grid "
+                         f"({layout.num_features} features)")
     sl = slice(start, start + size)
     grads = np.asarray(attribute(obs[sl]))
     values = np.asarray(obs[start])
     classes = action_classes(actions[sl], cfg)
     lines, chosen = [], {}
     for row, name in zip(grads, features.ACTION_NAMES):
-        line, idx = explanation_line(name, classes[name], row, values)
+        line, idx = explanation_line(name, classes[name], row, values, layout)
         lines.append(line)
         chosen[name] = idx
-    return WindowExplanation(start, size, grads, values, classes, chosen, lines)
+    return WindowExplanation(start, size, grads, values, classes, chosen, lines, layout)

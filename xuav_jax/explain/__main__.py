@@ -2,7 +2,7 @@
 
 ``--method`` picks the attribution (:data:`xuav_jax.explain.attribution.METHODS`; ``gradient``
 is the paper's) and ``--reference`` what the contributions are measured against (``mean``,
-``vacant`` or 29 comma-separated numbers; the gradient needs none).
+``vacant`` or one comma-separated number per feature, 29 for the 5 x 5 grid; the gradient needs none).
 
 Reads the evaluation recording ``runs/eval/<scene>/episodes.npz`` (``python -m xuav_jax.eval``
 writes it); if there is none, or it was flown by other weights than the policy that explains
@@ -47,7 +47,7 @@ def build_parser() -> OneLineParser:
                    help=f"attribution method (default {DEFAULT_METHOD}; gradient is the paper's)")
     p.add_argument("--reference", default=DEFAULT_REFERENCE,
                    help=f"what contributions are measured against: {' or '.join(REFERENCES)} (of the recording), "
-                        f"or 29 comma-separated feature values (default {DEFAULT_REFERENCE})")
+                        f"or one comma-separated value per feature (29 for the 5x5 grid) (default {DEFAULT_REFERENCE})")
     p.add_argument("--all", action="store_true", help="print every window with a distinguishable action (timeline)")
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recording names)")
@@ -79,8 +79,6 @@ def _run(args) -> int:
     from xuav_jax.explain.attribution import get_method, make_attribution
     from xuav_jax.flight import policy
     from xuav_jax.report import atomic_write_bytes
-    from xuav_jax.sim import features
-
     from xuav_jax.config import Config
     from xuav_jax.sim.env import EnvConfig
 
@@ -102,8 +100,9 @@ def _run(args) -> int:
         raise UsageError(f"window {args.window}..{args.window + ws - 1} runs past the end of episode {k} "
                          f"({length} steps): valid --window is 0..{last}")
     method = get_method(args.method)
-    reference = parse_reference(args.reference, rec) if method.uses_reference else None
-    policy_fn, _ = policy.load("sac", checkpoint)
+    layout = env_config.camera.layout
+    reference = parse_reference(args.reference, rec, layout) if method.uses_reference else None
+    policy_fn, _ = policy.load("sac", checkpoint, layout)
     grads_fn = make_attribution(policy_fn, method.name, reference)
     obs, act = rec["obs"][:length, k], rec["action"][:length, k]
     outcome = str(rec["outcome_names"][int(rec["outcome"][k])]) if "outcome_names" in rec else str(int(rec["outcome"][k]))
@@ -112,7 +111,7 @@ def _run(args) -> int:
         print(f"episode {k} ({length} steps, {outcome}): windows of {ws} steps with a distinguishable action")
         rows = []
         for w in range(0, last + 1):
-            e = explain_window(grads_fn, obs, act, w, ws)
+            e = explain_window(grads_fn, obs, act, w, ws, layout=layout)
             if all(c == "-" for c in e.classes.values()):
                 continue
             rows.append(e.to_json())
@@ -124,7 +123,7 @@ def _run(args) -> int:
         return 0
 
     w = args.window
-    e = explain_window(grads_fn, obs, act, w, ws)
+    e = explain_window(grads_fn, obs, act, w, ws, layout=layout)
     print(f"episode {k}, steps {w} to {w + ws - 1} ({outcome} flight), {method.name} attribution:")
     for line in e.lines:
         print(line)
@@ -137,7 +136,7 @@ def _run(args) -> int:
     _make(out, "explanation.json")
     payload = {"scene": args.scene, "episode": k, "recording": portable(rec_path), "checkpoint": portable(checkpoint),
                "method": method.name, "units": method.units,
-               "reference": None if reference is None else dict(zip(features.FEATURE_NAMES, map(float, reference))),
+               "reference": None if reference is None else dict(zip(layout.names, map(float, reference))),
                **e.to_json(), "nearest_distinguishable_windows": nearest}
     if not args.no_plots:
         from xuav_jax.explain.visual import (
@@ -158,15 +157,15 @@ def _run(args) -> int:
         cfg = VisualConfig()
         image = Renderer(env, cfg)(rec["xy"][w, k], rec["yaw"][w, k])
         chosen_depth = sorted({i for v in e.chosen.values() for i in v})
-        masks = segments(image, chosen_depth, e.values, cfg)
+        masks = segments(image, chosen_depth, e.values, cfg, layout)
         title = f"{args.scene} episode {k}, steps {w}-{w + ws - 1}: depth image at step {w}"
         cam = env.config.camera
-        plot_visual(image, masks, out / "visual.png", title, e.lines, fov_deg=(cam.fov_h_deg, cam.fov_v_deg))
-        save_png(visual_rgb(image, masks), out / "visual_raw.png")
+        plot_visual(image, masks, out / "visual.png", title, e.lines, fov_deg=(cam.fov_h_deg, cam.fov_v_deg), layout=layout)
+        save_png(visual_rgb(image, masks, layout=layout), out / "visual_raw.png")
         quantity = "d {action} / d feature" if method.name == "gradient" else f"{method.name}: {{action}} (action)"
         plot_gradients(e.gradients, e.chosen, e.classes, out / "gradients.png",
-                       f"episode {k}, steps {w}-{w + ws - 1}, {method.name}", quantity)
-        payload["highlighted"] = {features.FEATURE_NAMES[i]: int(m.sum()) for i, m in masks.items()}
+                       f"episode {k}, steps {w}-{w + ws - 1}, {method.name}", quantity, layout)
+        payload["highlighted"] = {layout.names[i]: int(m.sum()) for i, m in masks.items()}
     atomic_write_bytes(out / "explanation.json", (json.dumps(payload, indent=2) + "\n").encode())
     print(f"(wrote {out}/)")
     return 0

@@ -1,8 +1,10 @@
-"""Attribution methods: what each of the 29 features contributes to each action (paper IV).
+"""Attribution methods: what each of the F features contributes to each action (paper IV).
 
-A method maps one observation ``x`` (29,) and a reference ``r`` (29,) to an array (2, 29):
-row ``a`` for action ``features.ACTION_NAMES[a]`` (``f_a`` the deterministic action in
-[-1, 1]), column ``i`` for ``features.FEATURE_NAMES[i]``.  The window's attribution is the
+``F`` is the observation's size (the depth grid's cells and four state features: 29 for the
+default 5 x 5; :class:`xuav_jax.sim.features.FeatureLayout`); nothing here depends on the grid
+but through the arrays' shapes.  A method maps one observation ``x`` (F,) and a reference ``r``
+(F,) to an array (2, F): row ``a`` for action ``features.ACTION_NAMES[a]`` (``f_a`` the
+deterministic action in [-1, 1]), column ``i`` for the layout's ``names[i]``.  The window's attribution is the
 mean over the window's steps (the paper's moving window, Fig. 1); the text applies the
 paper's sign rule and top-3 to it (:mod:`xuav_jax.explain.text`).
 
@@ -29,7 +31,7 @@ method                what column ``i`` of row ``a`` is                         
 
 Every method but ``gradient`` is a signed contribution in action units against the
 reference: positive pushes ``f_a`` up (faster, or turning right).  Exact Shapley values
-need ``2**29`` coalitions per step, hence the sampled orders (30 policy calls each).
+need ``2**F`` coalitions per step, hence the sampled orders (F + 1 policy calls each).
 
 References (:func:`reference_vector`), from the recording being explained:
 
@@ -55,45 +57,45 @@ import numpy as np
 from xuav_jax.sim import features
 
 
-def feature_span() -> np.ndarray:
-    """Nominal span of each feature (29,): depth cells and 2D Distance 1, Velocity 1,
-    Relative Yaw and Yaw Rate 2 (they lie in [-1, 1]); scales SmoothGrad's and the trust
-    suite's input noise."""
-    span = np.ones(features.NUM_FEATURES)
-    span[[features.IDX_RELATIVE_YAW, features.IDX_YAW_RATE]] = 2.0
+def feature_span(num_features: int) -> np.ndarray:
+    """Nominal span of each of ``num_features`` features (F,): depth cells and 2D Distance 1,
+    Velocity 1, Relative Yaw and Yaw Rate 2 (they lie in [-1, 1]); scales SmoothGrad's and the
+    trust suite's input noise."""
+    span = np.ones(num_features)
+    span[[features.RELATIVE_YAW, features.YAW_RATE]] = 2.0
     return span
 
 
-# ------------------------------------------------------------------ one step: (f, x, r) -> (A, 29)
+# ------------------------------------------------------------------ one step: (f, x, r) -> (A, F)
 
 def gradient(f: Callable, x: jax.Array, r: jax.Array) -> jax.Array:
-    """The paper's attribution: the Jacobian ``d f / d x`` (A, 29) at ``x``; ``r`` is unused."""
+    """The paper's attribution: the Jacobian ``d f / d x`` (A, F) at ``x``; ``r`` is unused."""
     del r
     return jax.jacobian(f)(x)
 
 
 def gradient_x_input(f: Callable, x: jax.Array, r: jax.Array) -> jax.Array:
-    """Gradient times input difference: ``J(x) * (x - r)`` (A, 29)."""
+    """Gradient times input difference: ``J(x) * (x - r)`` (A, F)."""
     return jax.jacobian(f)(x) * (x - r)
 
 
 def integrated_gradients(f: Callable, x: jax.Array, r: jax.Array, steps: int = 32) -> jax.Array:
-    """Integrated gradients from ``r`` to ``x`` (A, 29), midpoint rule with ``steps`` points."""
+    """Integrated gradients from ``r`` to ``x`` (A, F), midpoint rule with ``steps`` points."""
     alphas = (jnp.arange(steps, dtype=x.dtype) + 0.5) / steps
     path = r + alphas[:, None] * (x - r)
     return jnp.mean(jax.vmap(jax.jacobian(f))(path), axis=0) * (x - r)
 
 
 def smoothgrad(f: Callable, x: jax.Array, r: jax.Array, samples: int = 16, noise: float = 0.1) -> jax.Array:
-    """SmoothGrad times input difference (A, 29): the Jacobian averaged over ``samples``
+    """SmoothGrad times input difference (A, F): the Jacobian averaged over ``samples``
     fixed Gaussian draws of size ``noise`` times :func:`feature_span`, times ``x - r``."""
     eps = jax.random.normal(jax.random.PRNGKey(0), (samples, x.shape[-1]), x.dtype)
-    eps = eps * jnp.asarray(noise * feature_span(), x.dtype)
+    eps = eps * jnp.asarray(noise * feature_span(x.shape[-1]), x.dtype)
     return jnp.mean(jax.vmap(jax.jacobian(f))(x + eps), axis=0) * (x - r)
 
 
 def occlusion(f: Callable, x: jax.Array, r: jax.Array) -> jax.Array:
-    """``f(x) - f(x with feature i at r_i)`` for every ``i`` (A, 29): 30 policy calls."""
+    """``f(x) - f(x with feature i at r_i)`` for every ``i`` (A, F): F + 1 policy calls."""
     n = x.shape[-1]
     occluded = jnp.where(jnp.eye(n, dtype=bool), r, x)  # row i: x with feature i at the reference
     return (f(x)[None, :] - f(occluded)).T
@@ -108,11 +110,11 @@ def antithetic_orders(n: int, permutations: int, seed: int = 0) -> np.ndarray:
 
 
 def shapley(f: Callable, x: jax.Array, r: jax.Array, permutations: int = 8) -> jax.Array:
-    """Sampled Shapley values (A, 29) of the game ``v(S) = f(x on S, r elsewhere)``.
+    """Sampled Shapley values (A, F) of the game ``v(S) = f(x on S, r elsewhere)``.
 
     Along each order the features switch from ``r`` to ``x`` one at a time and each gets the
     change it causes; each order's gains sum to ``f(x) - f(r)``, so their mean does too.
-    ``2 * permutations * 30`` policy calls.
+    ``2 * permutations * (F + 1)`` policy calls.
     """
     n = x.shape[-1]
     ranks = np.argsort(antithetic_orders(n, permutations), axis=1)  # ranks[p, i]: position of i in order p
@@ -129,7 +131,7 @@ class Method:
     """One attribution method: its step function and what its numbers mean."""
 
     name: str
-    step: Callable  # (f, x (29,), r (29,), **options) -> (A, 29)
+    step: Callable  # (f, x (F,), r (F,), **options) -> (A, F)
     units: str
     uses_reference: bool
     summary: str
@@ -165,31 +167,35 @@ def get_method(name: str) -> Method:
     return METHODS[name]
 
 
-def reference_vector(name_or_values, recording_mean: np.ndarray) -> np.ndarray:
-    """The reference (29,) float32: ``"mean"``, ``"vacant"`` or 29 numbers.
+def reference_vector(name_or_values, recording_mean: np.ndarray,
+                     layout: features.FeatureLayout | None = None) -> np.ndarray:
+    """The reference (F,) float32: ``"mean"``, ``"vacant"`` or F numbers.
 
-    ``recording_mean`` (29,) is the mean of the explained recording's features.
-    ``ValueError`` for an unknown name or a vector that is not 29 finite numbers.
+    ``recording_mean`` (F,) is the mean of the explained recording's features (its size is F;
+    ``layout``, when given, names them in messages).  ``ValueError`` for an unknown name or a
+    vector that is not F finite numbers.
     """
     mean = np.asarray(recording_mean, np.float64)
+    n = mean.size
+    num_depth = n - len(features.STATE_FEATURES)
     if isinstance(name_or_values, str):
         if name_or_values == "mean":
             return mean.astype(np.float32)
         if name_or_values == "vacant":
-            return np.concatenate([np.zeros(features.NUM_DEPTH), mean[features.NUM_DEPTH:]]).astype(np.float32)
+            return np.concatenate([np.zeros(num_depth), mean[num_depth:]]).astype(np.float32)
         raise ValueError(f"unknown reference {name_or_values!r}; valid: {', '.join(REFERENCES)} or "
-                         f"{features.NUM_FEATURES} comma-separated numbers")
+                         f"{n} comma-separated numbers")
     values = np.asarray(name_or_values, np.float64).reshape(-1)
-    if values.shape != (features.NUM_FEATURES,) or not np.all(np.isfinite(values)):
-        raise ValueError(f"a reference needs {features.NUM_FEATURES} finite numbers, one per feature "
-                         f"({features.FEATURE_NAMES[0]} .. {features.FEATURE_NAMES[-1]}), got {values.size}")
+    if values.shape != (n,) or not np.all(np.isfinite(values)):
+        names = f" ({layout.names[0]} .. {layout.names[-1]})" if layout is not None else ""
+        raise ValueError(f"a reference needs {n} finite numbers, one per feature{names}, got {values.size}")
     return values.astype(np.float32)
 
 
 def recording_mean(obs: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """Mean (29,) of the recorded features over every step of every episode (padding left out).
+    """Mean (F,) of the recorded features over every step of every episode (padding left out).
 
-    ``obs`` (T, N, 29) time-major as ``python -m xuav_jax.eval`` writes it, ``length`` (N,).
+    ``obs`` (T, N, F) time-major as ``python -m xuav_jax.eval`` writes it, ``length`` (N,).
     """
     valid = np.arange(obs.shape[0])[:, None] < np.asarray(length)[None, :]
     return np.asarray(obs, np.float64)[valid].mean(axis=0)
@@ -198,26 +204,27 @@ def recording_mean(obs: np.ndarray, length: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------ windows
 
 def window_attribution(f: Callable, obs_window: jax.Array, reference: jax.Array, method: str | Method) -> jax.Array:
-    """Mean over the window's steps of ``method`` (A, 29); ``obs_window`` (window, 29)."""
+    """Mean over the window's steps of ``method`` (A, F); ``obs_window`` (window, F)."""
     m = get_method(method) if isinstance(method, str) else method
     per_step = jax.vmap(lambda x: m(f, x, reference))(obs_window)
     return jnp.mean(per_step, axis=0)
 
 
 def make_attribution(policy_fn: Callable, method: str = DEFAULT_METHOD, reference=None) -> Callable:
-    """Jitted ``obs_windows (..., window, 29) -> (..., 2, 29)`` for one policy and reference.
+    """Jitted ``obs_windows (..., window, F) -> (..., 2, F)`` for one policy and reference.
 
-    ``reference`` (29,) is required by every method but ``gradient``.
+    ``reference`` (F,) is required by every method but ``gradient`` (which reads none: zeros).
     """
     m = get_method(method)
     if reference is None:
         if m.uses_reference:
             raise ValueError(f"method {m.name!r} needs a reference")
-        reference = np.zeros(features.NUM_FEATURES, np.float32)
-    ref = jnp.asarray(reference_vector(np.asarray(reference), np.zeros(features.NUM_FEATURES)))
+    else:
+        reference = jnp.asarray(reference_vector(np.asarray(reference), np.zeros(np.size(reference))))
 
     @jax.jit
     def attribute(obs_windows: jax.Array) -> jax.Array:
+        ref = jnp.zeros(obs_windows.shape[-1], jnp.float32) if reference is None else reference
         lead = obs_windows.shape[:-2]
         flat = obs_windows.reshape((-1,) + obs_windows.shape[-2:])
         out = jax.vmap(lambda w: window_attribution(policy_fn, w, ref, m))(flat)
@@ -227,7 +234,7 @@ def make_attribution(policy_fn: Callable, method: str = DEFAULT_METHOD, referenc
 
 
 def make_batched_attribution(apply_fn: Callable, method: str) -> Callable:
-    """Jitted ``(params, obs_windows (B, window, 29), references (B, 29)) -> (B, 2, 29)``.
+    """Jitted ``(params, obs_windows (B, window, F), references (B, F)) -> (B, 2, F)``.
 
     ``apply_fn(params, obs)`` is the policy; passing ``params`` as an argument lets one
     compiled function explain randomised copies of the policy (the trust suite).
@@ -243,7 +250,7 @@ def make_batched_attribution(apply_fn: Callable, method: str) -> Callable:
 
 
 def make_window_gradients(policy_fn: Callable) -> Callable:
-    """Jitted ``obs_window (window, 29) -> mean gradients (2, 29)``: the paper's attribution.
+    """Jitted ``obs_window (window, F) -> mean gradients (2, F)``: the paper's attribution.
 
     Row 0 is d(velocity action)/d(features), row 1 d(yaw-rate action)/d(features).
     """

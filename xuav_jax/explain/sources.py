@@ -16,16 +16,17 @@ import numpy as np
 
 from xuav_jax.errors import UsageError
 from xuav_jax.explain.attribution import REFERENCES
-from xuav_jax.sim.features import FEATURE_NAMES
-from xuav_jax.flight.recording import RecordingError
+from xuav_jax.flight.recording import RecordingError, check_layout
+from xuav_jax.flight.recording import layout as recorded_layout
+from xuav_jax.sim.features import DEFAULT_LAYOUT, FeatureLayout
 
 DEFAULT_FOLDER = Path("runs") / "eval"
 """default recordings: ``runs/eval/<scene>/episodes.npz`` (what ``python -m xuav_jax.eval`` writes)"""
 
 
-def parse_reference(text: str, rec: dict | None) -> np.ndarray:
+def parse_reference(text: str, rec: dict | None, layout: FeatureLayout = DEFAULT_LAYOUT) -> np.ndarray:
     """A reference: a name of :data:`REFERENCES` (of ``rec``; without a recording its mean is
-    zeros) or 29 comma-separated numbers -> (29,)."""
+    zeros) or ``layout.num_features`` comma-separated numbers (29 for 5 x 5) -> (F,)."""
     from xuav_jax.explain.attribution import recording_mean, reference_vector
 
     value = text
@@ -33,11 +34,11 @@ def parse_reference(text: str, rec: dict | None) -> np.ndarray:
         try:
             value = [float(v) for v in text.split(",")]
         except ValueError:
-            raise UsageError(f"--reference must be {' or '.join(REFERENCES)} or 29 comma-separated numbers, "
-                             f"got {text!r}") from None
+            raise UsageError(f"--reference must be {' or '.join(REFERENCES)} or {layout.num_features} comma-separated "
+                             f"numbers, got {text!r}") from None
     try:
-        mean = recording_mean(rec["obs"], rec["length"]) if rec is not None else np.zeros(len(FEATURE_NAMES))
-        return reference_vector(value, mean)
+        mean = recording_mean(rec["obs"], rec["length"]) if rec is not None else np.zeros(layout.num_features)
+        return reference_vector(value, mean, layout)
     except ValueError as e:
         raise UsageError(f"--reference: {e}") from None
 
@@ -74,11 +75,13 @@ def default_path(scene: str) -> Path:
     return DEFAULT_FOLDER / scene / "episodes.npz"
 
 
-def find(scene: str, recording: str | None = None, checkpoint: str | None = None) -> tuple[dict | None, Path, str, str]:
+def find(scene: str, recording: str | None = None, checkpoint: str | None = None,
+         layout: FeatureLayout = DEFAULT_LAYOUT) -> tuple[dict | None, Path, str, str]:
     """``(recording or None, its path, the policy file to explain it with, why it must be re-flown)``.
 
-    The reason is "" when the recording can be used, else "missing" or "other weights" (only for
-    the default recording; an explicit one that is missing or does not match raises)."""
+    The reason is "" when the recording can be used, else "missing", "other grid" (its depth grid
+    is not ``layout``, the env's) or "other weights" (only for the default recording; an explicit
+    one that is missing or does not match raises)."""
     if checkpoint and not Path(checkpoint).exists():
         raise UsageError(f"checkpoint {checkpoint} does not exist")
     path = Path(recording) if recording else default_path(scene)
@@ -88,6 +91,10 @@ def find(scene: str, recording: str | None = None, checkpoint: str | None = None
         return None, path, _checkpoint(checkpoint, None), "missing"
     rec = _read(path)
     chosen = _checkpoint(checkpoint, rec)
+    if recorded_layout(rec) != layout:
+        if recording:
+            check_layout(rec, layout, path)
+        return rec, path, chosen, "other grid"
     if not _flown_by(rec, chosen):
         if recording:
             raise RecordingError(f"recording {path} was not flown by the weights in {chosen}; "

@@ -32,7 +32,7 @@ def is_obstacle(value) -> np.ndarray:
 
 
 def ranking(attribution: np.ndarray, sign: int) -> np.ndarray:
-    """All 29 feature indices, most supportive of the ``sign`` direction first (29,).
+    """All F feature indices, most supportive of the ``sign`` direction first (F,).
 
     Ordered by ``sign * attribution``, descending (stable), so the paper's top-k are its
     first ``k`` whenever ``k`` features have the sign.
@@ -47,36 +47,43 @@ def top_features(gradients: np.ndarray, sign: int, k: int = TOP_K) -> list[int]:
     return order[:k]
 
 
-def _phrase(index: int, value: float, previous_kind: str | None) -> tuple[str, str | None]:
-    if index >= features.NUM_DEPTH:
-        return features.FEATURE_NAMES[index], None
-    r, c = features.depth_cell(index)
+def _phrase(index: int, value: float, previous_kind: str | None, layout: features.FeatureLayout) -> tuple[str, str | None]:
+    if not layout.is_depth(index):
+        return layout.names[index], None
+    r, c = layout.depth_cell(index)
     kind = "Obstacle" if is_obstacle(value) else "Vacant"
     grid = f"Grid ({r},{c})"
     return (grid if kind == previous_kind else f"{kind} at {grid}"), kind
 
 
-def describe(indices: list[int], values: np.ndarray) -> str:
-    """``A, B and C`` for the chosen features, in the paper's words."""
+def _check(values: np.ndarray, layout: features.FeatureLayout) -> None:
+    if np.shape(values)[-1:] != (layout.num_features,):
+        raise ValueError(f"{np.shape(values)[-1:]} feature values do not fit the {layout} grid's {layout.num_features}")
+
+
+def describe(indices: list[int], values: np.ndarray, layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> str:
+    """``A, B and C`` for the chosen features, in the paper's words (``values`` (F,) of ``layout``)."""
+    _check(values, layout)
     parts, kind = [], None
     for i in indices:
-        text, kind = _phrase(i, float(values[i]), kind)
+        text, kind = _phrase(i, float(values[i]), kind, layout)
         parts.append(text)
     if len(parts) <= 1:
         return "".join(parts)
     return ", ".join(parts[:-1]) + " and " + parts[-1]
 
 
-def explanation_line(action_name: str, action_class: str, gradients: np.ndarray, values: np.ndarray) -> tuple[str, list[int]]:
+def explanation_line(action_name: str, action_class: str, gradients: np.ndarray, values: np.ndarray,
+                     layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> tuple[str, list[int]]:
     """The paper's line, e.g. ``Velocity Action : Gradual Decrease Due to : Relative Yaw, ...``.
 
-    ``gradients`` (29,) is the window's attribution of this action (any method), ``values``
-    (29,) the features at the window's first step.  Returns the line and the chosen feature
-    indices (empty for ``-``).
+    ``gradients`` (F,) is the window's attribution of this action (any method), ``values``
+    (F,) the features at the window's first step, both of ``layout`` (the env's depth grid).
+    Returns the line and the chosen feature indices (empty for ``-``).
     """
     if action_class == NONE:
         return f"{action_name} Action : -", []
     chosen = top_features(gradients, sign_of(action_class))
     if not chosen:
         return f"{action_name} Action : {action_class}", []
-    return f"{action_name} Action : {action_class} Due to : {describe(chosen, values)}", chosen
+    return f"{action_name} Action : {action_class} Due to : {describe(chosen, values, layout)}", chosen

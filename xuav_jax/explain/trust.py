@@ -8,7 +8,7 @@ windows of 5 steps with a distinguishable action (Fig. 2) from each, and for eve
 measures, per explained action (a window's velocity or yaw-rate action with a class other
 than ``-``; ``s`` = +1 for an increase / right turn, -1 for a decrease / left turn):
 
-* **Deletion / insertion** (k = 1..29, references ``mean`` and ``vacant``): the features are
+* **Deletion / insertion** (k = 1..F, F = 29 features for the 5 x 5 grid; references ``mean`` and ``vacant``): the features are
   ranked by ``s * attribution`` (most supportive first, as the text chooses them); deleting
   the top k (setting them to the reference at every step of the window) should remove the
   most of the explained direction, ``D_k = s * (a(x) - a(x with top k deleted))``; inserting
@@ -29,7 +29,7 @@ than ``-``; ``s`` = +1 for an increase / right turn, -1 for a decrease / left tu
 * **Model-parameter randomisation** (Adebayo et al. 2018): the actor's layers re-initialised
   (Flax's default: LeCun-normal kernels, zero biases; the observation normaliser kept),
   cascading from the head down and one layer at a time; Spearman rank correlation over the
-  29 features between the attribution of the trained and the randomised policy, of
+  F features between the attribution of the trained and the randomised policy, of
   ``|attribution|`` (the bar) and signed.
 * **Stability**: Gaussian noise of 1 % and 5 % of each feature's standard deviation over its
   scene's recording (XRL-Bench's scaling; at 1 % the paper's gradient keeps its top-3 set in
@@ -90,17 +90,18 @@ from xuav_jax.files import atomic_write_bytes, save_figure  # noqa: E402
 class Windows:
     """The explained windows and actions of the suite (B windows, M explained actions)."""
 
-    obs: np.ndarray  # (B, W, 29)
+    obs: np.ndarray  # (B, W, F)
     actions: np.ndarray  # (B, W, 2) recorded
     scene: np.ndarray  # (B,) scene name
     episode: np.ndarray  # (B,)
     start: np.ndarray  # (B,)
-    references: dict  # name -> (B, 29): the window's scene's reference
-    feature_std: np.ndarray  # (B, 29): the scene recording's standard deviation
+    references: dict  # name -> (B, F): the window's scene's reference
+    feature_std: np.ndarray  # (B, F): the scene recording's standard deviation
     win: np.ndarray  # (M,) window of each explained action
     act: np.ndarray  # (M,) action index
     sign: np.ndarray  # (M,) +1 / -1
     cls: list  # (M,) Fig. 2 class
+    layout: object = None  # the recordings' depth grid (xuav_jax.sim.features.FeatureLayout)
 
 
 def scene_windows(rec: dict, rng: np.random.Generator, per_scene: int) -> list[tuple[int, int]]:
@@ -118,7 +119,8 @@ def scene_windows(rec: dict, rng: np.random.Generator, per_scene: int) -> list[t
 
 
 def build_windows(recordings: dict, per_scene: int, seed: int) -> Windows:
-    """Windows of every scene's recording, their references and explained actions."""
+    """Windows of every scene's recording, their references and explained actions (the
+    recordings are of one depth grid: their ``layout``, 5 x 5 where they name none)."""
     from xuav_jax.explain import action_classes
     from xuav_jax.explain.attribution import REFERENCES, recording_mean, reference_vector
     from xuav_jax.explain.classes import NONE, sign_of
@@ -145,7 +147,8 @@ def build_windows(recordings: dict, per_scene: int, seed: int) -> Windows:
     assert features.ACTION_NAMES == tuple(action_classes(acts[0]))
     return Windows(np.asarray(obs, np.float32), np.asarray(acts, np.float32), np.asarray(scene),
                    np.asarray(episode), np.asarray(start), {r: np.asarray(v, np.float32) for r, v in refs.items()},
-                   np.asarray(std, np.float32), np.asarray(win), np.asarray(act), np.asarray(sign, np.float32), cls)
+                   np.asarray(std, np.float32), np.asarray(win), np.asarray(act), np.asarray(sign, np.float32), cls,
+                   next(iter(recordings.values())).get("layout", features.DEFAULT_LAYOUT))
 
 
 # ------------------------------------------------------------------ jitted pieces
@@ -160,8 +163,8 @@ def _chunked(fn, *arrays, chunk: int = CHUNK):
 
 
 def make_curves(apply_fn):
-    """Jitted ``(params, obs (m, W, 29), ref (m, 29), order (m, 29), act (m,), sign (m,))`` ->
-    deletion signed, deletion magnitude and insertion signed, each (m, 29) for k = 1..29."""
+    """Jitted ``(params, obs (m, W, F), ref (m, F), order (m, F), act (m,), sign (m,))`` ->
+    deletion signed, deletion magnitude and insertion signed, each (m, F) for k = 1..F."""
     import jax
     import jax.numpy as jnp
 
@@ -183,7 +186,7 @@ def make_curves(apply_fn):
 
 
 def make_actions(apply_fn):
-    """Jitted ``(params, obs (..., 29)) -> actions (..., 2)``."""
+    """Jitted ``(params, obs (..., F)) -> actions (..., 2)``."""
     import jax
 
     return jax.jit(apply_fn)
@@ -192,7 +195,7 @@ def make_actions(apply_fn):
 # ------------------------------------------------------------------ metrics
 
 def rankings(attr: np.ndarray, sign: np.ndarray) -> np.ndarray:
-    """Feature orders (M, 29), most supportive of the explained direction first."""
+    """Feature orders (M, F), most supportive of the explained direction first."""
     return np.argsort(-attr * sign[:, None], axis=1, kind="stable")
 
 
@@ -200,7 +203,7 @@ def deletion_metrics(curves_fn, params, w: Windows, attr_rows: np.ndarray, rando
                      random_curves: dict | None = None) -> tuple[dict, dict]:
     """Deletion / insertion curves and the k = 3 bar against both references.
 
-    ``attr_rows`` (M, 29) the explained actions' attributions; ``random_orders`` (R, M, 29).
+    ``attr_rows`` (M, F) the explained actions' attributions; ``random_orders`` (R, M, F).
     Returns (metrics, random curves) so the random curves are computed once for all methods.
     """
     top = rankings(attr_rows, w.sign)
@@ -237,10 +240,10 @@ def deletion_metrics(curves_fn, params, w: Windows, attr_rows: np.ndarray, rando
 
 
 def single_deletion_effects(occlusion_fn, params, w: Windows) -> dict:
-    """``s * (a(x) - a(x with feature i at the reference))`` (M, 29) for each reference."""
+    """``s * (a(x) - a(x with feature i at the reference))`` (M, F) for each reference."""
     out = {}
     for ref_name, ref_all in w.references.items():
-        occ = _chunked(lambda o, r: occlusion_fn(params, o, r), w.obs, ref_all)  # (B, 2, 29)
+        occ = _chunked(lambda o, r: occlusion_fn(params, o, r), w.obs, ref_all)  # (B, 2, F)
         out[ref_name] = occ[w.win, w.act] * w.sign[:, None]
     return out
 
@@ -254,7 +257,7 @@ def direction_metrics(chosen: list[list[int]], effects: dict) -> dict:
     out = {"chosen_features": int(len(f_idx)), "explained_with_fewer_than_3": float(np.mean([len(c) < 3 for c in chosen]))}
     if len(f_idx) == 0:
         return out
-    depth = f_idx < features.NUM_DEPTH
+    depth = f_idx < next(iter(effects.values())).shape[-1] - len(features.STATE_FEATURES)
     for ref_name, e in effects.items():
         v = e[m_idx, f_idx]
         out[ref_name] = {"agree": float(np.mean(v > 0)), "no_effect_below_1e-3": float(np.mean(np.abs(v) < 1e-3)),
@@ -270,11 +273,11 @@ def chosen_features(attr_rows: np.ndarray, sign: np.ndarray) -> list[list[int]]:
 
 
 def text_lines(w: Windows, attr_rows: np.ndarray, values: np.ndarray) -> list[str]:
-    """The text line of each explained action; ``values`` (B, 29) the windows' first steps."""
+    """The text line of each explained action; ``values`` (B, F) the windows' first steps."""
     from xuav_jax.explain.text import explanation_line
     from xuav_jax.sim import features
 
-    return [explanation_line(features.ACTION_NAMES[a], c, row, values[b])[0]
+    return [explanation_line(features.ACTION_NAMES[a], c, row, values[b], w.layout)[0]
             for b, a, c, row in zip(w.win, w.act, w.cls, attr_rows)]
 
 
@@ -286,18 +289,20 @@ def vacant_share(chosen: list[list[int]], values: np.ndarray, win: np.ndarray) -
     picks = [(b, i) for b, c in zip(win, chosen) for i in c]
     if not picks:
         return 0.0
-    return float(np.mean([i < features.NUM_DEPTH and not is_obstacle(values[b, i]) for b, i in picks]))
+    num_depth = values.shape[-1] - len(features.STATE_FEATURES)
+    return float(np.mean([i < num_depth and not is_obstacle(values[b, i]) for b, i in picks]))
 
 
 def noisy(obs: np.ndarray, scale: np.ndarray, rng: np.random.Generator, clip_depth: bool) -> np.ndarray:
-    """``obs`` (B, W, 29) plus N(0, scale^2) (scale (29,) or (B, 29)); depth kept in [0, 1] if asked."""
+    """``obs`` (B, W, F) plus N(0, scale^2) (scale (F,) or (B, F)); depth kept in [0, 1] if asked."""
     from xuav_jax.sim import features
 
     scale = np.asarray(scale, np.float32)
     scale = scale[:, None, :] if scale.ndim == 2 else scale
     x = obs + rng.standard_normal(obs.shape).astype(np.float32) * scale
     if clip_depth:
-        x[..., :features.NUM_DEPTH] = np.clip(x[..., :features.NUM_DEPTH], 0.0, 1.0)
+        depth = slice(0, obs.shape[-1] - len(features.STATE_FEATURES))
+        x[..., depth] = np.clip(x[..., depth], 0.0, 1.0)
     return x
 
 
@@ -308,7 +313,7 @@ def jaccard(a: list[int], b: list[int]) -> float:
 
 
 def class_kept(actions_fn, params, w: Windows, mask: np.ndarray, fill: float | np.ndarray) -> np.ndarray:
-    """Whether each explained action's class survives setting ``mask`` (M, 29) to ``fill``."""
+    """Whether each explained action's class survives setting ``mask`` (M, F) to ``fill``."""
     from xuav_jax.explain import action_classes
     from xuav_jax.sim import features
 
@@ -350,7 +355,7 @@ def xrl_bench(actions_fn, attribute, params, w: Windows, attr_all: np.ndarray, r
 def ceiling(params, w: Windows, max_actions: int, seed: int) -> dict:
     """The k = 3 deletion bar for the best triples found by exhaustive search (an upper bound).
 
-    For up to ``max_actions`` explained actions every one of the C(29, 3) = 3654 triples is
+    For up to ``max_actions`` explained actions every one of the C(F, 3) triples (3654 for 29 features) is
     deleted against both references; the best triple for a reference maximises the explained
     direction removed against it, the best for both the sum of the two, each normalised by its
     largest size.  Win rates are exact against a uniformly random triple (what random-3 draws).
@@ -414,7 +419,7 @@ def randomised_params(params: dict, layers: tuple[str, ...], seed: int) -> dict:
 
 
 def spearman_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Spearman correlation of each row pair of ``a``, ``b`` (M, 29) (NaN for a constant row)."""
+    """Spearman correlation of each row pair of ``a``, ``b`` (M, F) (NaN for a constant row)."""
     from scipy.stats import rankdata
 
     ra, rb = rankdata(a, axis=1), rankdata(b, axis=1)
@@ -474,7 +479,7 @@ def time_per_window(policy_fn, method: str, reference: np.ndarray, w: Windows, r
     for i in range(repeats + 3):
         b = i % len(w.obs)
         t0 = time.perf_counter()
-        explain_window(attribute, w.obs[b], w.actions[b], 0, WINDOW)
+        explain_window(attribute, w.obs[b], w.actions[b], 0, WINDOW, layout=w.layout)
         times.append(time.perf_counter() - t0)
     return _robust_ms(times[3:])
 
@@ -498,9 +503,9 @@ def time_visual(w: Windows, rec_xy: dict, repeats: int, env_config=None) -> dict
         xy, yaw = rec_xy[scene]["xy"][w.start[b], w.episode[b]], rec_xy[scene]["yaw"][w.start[b], w.episode[b]]
         t0 = time.perf_counter()
         image = renderer(xy, yaw)
-        nearest = list(np.argsort(-w.obs[b, 0, :features.NUM_DEPTH])[:3])  # three cells to flood-fill
-        masks = segments(image, nearest, w.obs[b, 0], renderer.cfg)
-        save_png(visual_rgb(image, masks), out)
+        nearest = list(np.argsort(-w.obs[b, 0, :w.layout.num_depth])[:3])  # three cells to flood-fill
+        masks = segments(image, nearest, w.obs[b, 0], renderer.cfg, w.layout)
+        save_png(visual_rgb(image, masks, layout=w.layout), out)
         times.append(time.perf_counter() - t0)
     return _robust_ms(times[3:])
 
@@ -565,6 +570,8 @@ def config_names(methods: list[str]) -> list[tuple[str, str, str | None]]:
 
 def markdown(report: dict) -> str:
     """The tables: bars per configuration, then the benchmark details."""
+    from xuav_jax.sim import features
+
     res = report["results"]
     head = ["method", "del. ratio k=3 (mean / vacant)", "beats random (mean / vacant)", "direction (mean / vacant)",
             "Jaccard 1% / 5%", "same text 1% / 5%", "Spearman full rand.", "ms / window (+visual)", "bars"]
@@ -620,7 +627,8 @@ def markdown(report: dict) -> str:
             f"{100 * r['vacant_picks']:.0f}%"]) + " |")
     lines += ["", "Signed: the explained direction removed, s * (a(x) - a(x with the 3 deleted)), instead of the "
               "magnitude of the change. "
-              "Deletion areas: mean over k = 1..29 of the explained direction removed (action units); "
+              f"Deletion areas: mean over k = 1..{report.get('features', features.NUM_FEATURES)} of the explained "
+              "direction removed (action units); "
               "AIM/AUM: share of classes unchanged with the 3 most/least |attribution| features zeroed (lower/higher "
               "is better); PGI/PGU: mean |action change| with them noised (higher/lower is better); RIS: lower is "
               "better.", ""]
@@ -711,6 +719,7 @@ def build_parser() -> argparse.ArgumentParser:
 def load_recordings(args) -> tuple[dict, str]:
     """``{scene: recording}`` and the checkpoint that flew them (the explain CLI's loader)."""
     from xuav_jax.eval import recording_for
+    from xuav_jax.flight import recording
 
     if args.recordings is not None and len(args.recordings) != len(args.scenes):
         raise UsageError(f"--recordings needs one file per scene ({len(args.scenes)}), got {len(args.recordings)}")
@@ -720,6 +729,7 @@ def load_recordings(args) -> tuple[dict, str]:
                                            overrides=args.overrides)
         recs[scene] = {k: rec[k] for k in ("obs", "action", "length", "xy", "yaw")}
         recs[scene]["scene_seed"] = None if int(rec.get("scene_seed", -1)) < 0 else int(rec["scene_seed"])
+        recs[scene]["layout"] = recording.layout(rec)
     return recs, checkpoint
 
 
@@ -735,7 +745,7 @@ def evaluate_config(label, method, ref_name, ctx) -> dict:
         return _chunked(lambda o, r: batched(p, o, r), w.obs if obs is None else obs, refs)
 
     t0 = time.perf_counter()
-    attr = attribute_with(params)  # (B, 2, 29)
+    attr = attribute_with(params)  # (B, 2, F)
     seconds = time.perf_counter() - t0
     rows = attr[w.win, w.act]
     deletion, ctx["random_curves"] = deletion_metrics(ctx["curves"], params, w, rows, ctx["random_orders"],
@@ -791,14 +801,15 @@ def _run(args) -> int:
     from xuav_jax.sac import load_policy_params, policy_apply
     from xuav_jax.sim import features
 
-    params, _ = load_policy_params(checkpoint, features.NUM_FEATURES, features.NUM_ACTIONS)
-    policy_fn, desc = load_policy_fn("sac", checkpoint)
+    layout = env_config.camera.layout
+    params, _ = load_policy_params(checkpoint, action_size=features.NUM_ACTIONS, layout=layout)
+    policy_fn, desc = load_policy_fn("sac", checkpoint, layout)
     rng = np.random.default_rng(args.seed)
     m = len(w.win)
     ctx = {
         "windows": w, "params": params, "apply": policy_apply, "policy_fn": policy_fn, "seed": args.seed,
         "curves": make_curves(policy_apply), "actions": make_actions(policy_apply),
-        "random_orders": np.stack([np.stack([rng.permutation(features.NUM_FEATURES) for _ in range(m)])
+        "random_orders": np.stack([np.stack([rng.permutation(layout.num_features) for _ in range(m)])
                                    for _ in range(args.random_draws)]),
         "timing_repeats": args.timing_repeats,
         "visual_ms": ({"median": 0.0, "best_round_median": 0.0} if args.no_visual
@@ -823,7 +834,7 @@ def _run(args) -> int:
                   f"{__import__('os').cpu_count()} cores)",
         "policy": desc, "scenes": list(recs), "window": WINDOW, "windows": int(len(w.obs)),
         "windows_per_scene": {s: int(np.sum(w.scene == s)) for s in recs},
-        "explained_actions": int(m), "random_draws": args.random_draws, "seed": args.seed,
+        "features": int(w.obs.shape[-1]), "explained_actions": int(m), "random_draws": args.random_draws, "seed": args.seed,
         "visual_ms": ctx["visual_ms"], "load_average": list(__import__("os").getloadavg()), "bars": {k: f"{v[0]} {v[1]:g}: {v[2]}" for k, v in BARS.items()},
         "chosen_default": chosen, "code_default": code_default,
         "ceiling": ceiling(params, w, args.ceiling_actions, args.seed) if args.ceiling_actions else None,

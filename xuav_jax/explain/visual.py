@@ -1,8 +1,8 @@
 """Visual explanation (paper IV-B): the obstacle behind a depth feature, flood-filled.
 
 The depth image of the window's first step is re-rendered from the recorded pose with the
-env's camera, ``upscale`` times finer than its ray image (``5 * rows_per_cell * upscale`` x
-``5 * cols_per_cell * upscale`` pixels, 45 x 180 by default).  With the exact camera (the
+env's camera, ``upscale`` times finer than its ray image (``grid_rows * rows_per_cell * upscale``
+x ``grid_cols * cols_per_cell * upscale`` pixels, 45 x 180 for the default 5 x 5 grid).  With the exact camera (the
 default) every pixel is a small cell of the same view, given its exact closest planar depth by
 the same function as the features (:func:`xuav_jax.sim.depth.exact_depth_image`), so each grid
 cell's minimum over its pixels *is* its feature (up to float32 rounding).  With the ray camera
@@ -67,13 +67,14 @@ def flood_fill(image: np.ndarray, seed: tuple[int, int], abs_tol: float, rel_tol
     return mask
 
 
-def seed_pixel(image: np.ndarray, cell: tuple[int, int], feature_value: float, cfg: VisualConfig) -> tuple[int, int] | None:
-    """The pixel of grid ``cell`` (1-based row, col) whose depth equals the feature's depth."""
+def seed_pixel(image: np.ndarray, cell: tuple[int, int], feature_value: float, cfg: VisualConfig,
+               layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> tuple[int, int] | None:
+    """The pixel of grid ``cell`` (1-based row, col of ``layout``'s grid) whose depth equals the feature's depth."""
     target = float(features.feature_to_depth(feature_value))
     if not np.isfinite(target):
         return None
     h, w = image.shape
-    rh, cw = h // features.GRID_ROWS, w // features.GRID_COLS
+    rh, cw = h // layout.rows, w // layout.cols
     r0, c0 = (cell[0] - 1) * rh, (cell[1] - 1) * cw
     block = image[r0:r0 + rh, c0:c0 + cw]
     err = np.abs(np.where(np.isfinite(block), block, np.inf) - target)
@@ -119,21 +120,26 @@ class Renderer:
         return np.asarray(self._render(jnp.asarray(xy, jnp.float32), jnp.float32(yaw)))
 
 
-def segments(image: np.ndarray, chosen: list[int], values: np.ndarray, cfg: VisualConfig) -> dict[int, np.ndarray]:
-    """Flood-filled masks for the chosen depth features that mark obstacles (:func:`text.is_obstacle`)."""
+def segments(image: np.ndarray, chosen: list[int], values: np.ndarray, cfg: VisualConfig,
+             layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> dict[int, np.ndarray]:
+    """Flood-filled masks for the chosen depth features that mark obstacles (:func:`text.is_obstacle`);
+    ``values`` (F,) of ``layout``, the grid whose cells split ``image``."""
+    if np.shape(values)[-1:] != (layout.num_features,):
+        raise ValueError(f"{np.shape(values)[-1]} feature values do not fit the {layout} grid's {layout.num_features}")
     out = {}
     for i in chosen:
-        if i >= features.NUM_DEPTH or not is_obstacle(values[i]):
+        if not layout.is_depth(i) or not is_obstacle(values[i]):
             continue
-        seed = seed_pixel(image, features.depth_cell(i), float(values[i]), cfg)
+        seed = seed_pixel(image, layout.depth_cell(i), float(values[i]), cfg, layout)
         if seed is not None:
             out[i] = flood_fill(image, seed, cfg.abs_tol, cfg.rel_tol)
     return out
 
 
 def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: str, lines: list[str] | None = None,
-                depth_range: float = features.DEPTH_RANGE, fov_deg: tuple[float, float] = (110.0, 70.0)) -> None:
-    """The depth image with the 5x5 grid and the flood-filled obstacles coloured by depth.
+                depth_range: float = features.DEPTH_RANGE, fov_deg: tuple[float, float] = (110.0, 70.0),
+                layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> None:
+    """The depth image with ``layout``'s grid and the flood-filled obstacles coloured by depth.
 
     Vacant pixels (nothing within range) are sky blue, other depths grey (darker = nearer),
     highlighted obstacles in a colormap by depth; pixels are drawn at the camera's angular
@@ -158,13 +164,13 @@ def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: st
         im = ax.imshow(np.where(union, image, np.nan), cmap="turbo_r", vmin=0, vmax=depth_range,
                        interpolation="nearest", aspect=aspect)
         fig.colorbar(im, ax=ax, fraction=0.03, pad=0.02, label="depth of highlighted obstacle (m)")
-    for k in range(1, features.GRID_COLS):
-        ax.axvline(k * w / features.GRID_COLS - 0.5, color="k", lw=0.8, ls="--")
-    for k in range(1, features.GRID_ROWS):
-        ax.axhline(k * h / features.GRID_ROWS - 0.5, color="k", lw=0.8, ls="--")
+    for k in range(1, layout.cols):
+        ax.axvline(k * w / layout.cols - 0.5, color="k", lw=0.8, ls="--")
+    for k in range(1, layout.rows):
+        ax.axhline(k * h / layout.rows - 0.5, color="k", lw=0.8, ls="--")
     for i in masks:
-        r, c = features.depth_cell(i)
-        ax.text((c - 0.5) * w / 5, (r - 0.5) * h / 5, f"Grid ({r},{c})", color="k", ha="center", va="center",
+        r, c = layout.depth_cell(i)
+        ax.text((c - 0.5) * w / layout.cols, (r - 0.5) * h / layout.rows, f"Grid ({r},{c})", color="k", ha="center", va="center",
                 fontsize=10, weight="bold", bbox=dict(facecolor="w", alpha=0.6, lw=0))
     ax.set_xticks([])
     ax.set_yticks([])
@@ -177,8 +183,8 @@ def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: st
 
 
 def plot_gradients(grads: np.ndarray, chosen: dict[str, list[int]], classes: dict[str, str], path, title: str,
-                   quantity: str = "d {action} / d feature") -> None:
-    """Fig. 5a: window-mean attributions (2, 29) of each action over the 29 named features.
+                   quantity: str = "d {action} / d feature", layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> None:
+    """Fig. 5a: window-mean attributions (2, F) of each action over ``layout``'s F named features.
 
     ``quantity`` labels the y axis (``{action}`` becomes the action's name).
     """
@@ -188,7 +194,7 @@ def plot_gradients(grads: np.ndarray, chosen: dict[str, list[int]], classes: dic
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True)
-    x = np.arange(features.NUM_FEATURES)
+    x = np.arange(layout.num_features)
     for ax, row, name in zip(axes, grads, features.ACTION_NAMES):
         picked = set(chosen.get(name, []))
         colours = ["#d32f2f" if i in picked else ("#1565c0" if v >= 0 else "#90a4ae") for i, v in enumerate(row)]
@@ -197,18 +203,19 @@ def plot_gradients(grads: np.ndarray, chosen: dict[str, list[int]], classes: dic
         ax.set_ylabel(quantity.format(action=name))
         ax.set_title(f"{name} action: {classes.get(name, '-')} (chosen in red)", fontsize=10)
     axes[-1].set_xticks(x)
-    axes[-1].set_xticklabels(features.FEATURE_NAMES, rotation=70, fontsize=8)
+    axes[-1].set_xticklabels(layout.names, rotation=70, fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
-def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: float = features.DEPTH_RANGE) -> np.ndarray:
+def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: float = features.DEPTH_RANGE,
+               layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> np.ndarray:
     """The visual explanation as an RGB array (H, W, 3) uint8, without a figure (fast path).
 
     Same encoding as :func:`plot_visual`: vacant sky blue, depth in grey (darker = nearer),
-    highlighted obstacles coloured by depth (turbo), the 5x5 grid in black.
+    highlighted obstacles coloured by depth (turbo), ``layout``'s grid in black.
     """
     import matplotlib
 
@@ -223,10 +230,10 @@ def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: flo
     if union.any():
         colours = matplotlib.colormaps["turbo_r"](np.clip(image[union] / depth_range, 0.0, 1.0))[:, :3]
         rgb[union] = colours
-    for k in range(1, features.GRID_COLS):
-        rgb[:, k * w // features.GRID_COLS] = 0.0
-    for k in range(1, features.GRID_ROWS):
-        rgb[k * h // features.GRID_ROWS, :] = 0.0
+    for k in range(1, layout.cols):
+        rgb[:, k * w // layout.cols] = 0.0
+    for k in range(1, layout.rows):
+        rgb[k * h // layout.rows, :] = 0.0
     return (rgb * 255).astype(np.uint8)
 
 

@@ -15,11 +15,12 @@ SETTLED_YAW_RATE = 0.05  # |yaw rate| / omega_max below which the turn has settl
 def straight_policy(obs: jnp.ndarray) -> jnp.ndarray:
     """Turn in place to face the goal, wait for the turn to settle, then fly straight at full speed.
 
-    Ignores the depth features entirely.  ``obs`` (..., 29) -> action (..., 2) in [-1, 1].
+    Ignores the depth features entirely, so it flies any grid: ``obs`` (..., F) -> action (..., 2) in
+    [-1, 1], reading the state features from the end of the observation.
     """
-    rel = obs[..., features.IDX_RELATIVE_YAW]  # theta / pi, positive = goal to the right
+    rel = obs[..., features.RELATIVE_YAW]  # theta / pi, positive = goal to the right
     yaw_action = jnp.clip(YAW_GAIN * rel, -1.0, 1.0)
-    aligned = (jnp.abs(rel) < ALIGN_TOLERANCE) & (jnp.abs(obs[..., features.IDX_YAW_RATE]) < SETTLED_YAW_RATE)
-    aligned |= obs[..., features.IDX_VELOCITY] > 0.05  # once flying, keep flying
+    aligned = (jnp.abs(rel) < ALIGN_TOLERANCE) & (jnp.abs(obs[..., features.YAW_RATE]) < SETTLED_YAW_RATE)
+    aligned |= obs[..., features.VELOCITY] > 0.05  # once flying, keep flying
     vel_action = jnp.where(aligned, 1.0, -1.0)  # -1 = hover (0 m/s), 1 = 8 m/s
     return jnp.stack([vel_action, yaw_action], axis=-1)

@@ -1,6 +1,6 @@
 """Loading a policy to fly: the shipped one, a checkpoint, or the fly-straight baseline.
 
-``load(checkpoint)`` returns a pure, jittable ``policy_fn(obs (..., 29)) -> action (..., 2)``
+``load(checkpoint, layout=env.layout)`` returns a pure, jittable ``policy_fn(obs (..., F)) -> action (..., 2)``
 that is differentiable w.r.t. ``obs`` (the explanations differentiate it), and a description
 naming the weights by their SHA-256, so a recording says which weights flew it, and by their
 portable name (``xuav_jax/assets/policies/suburban_sac.msgpack``; :func:`xuav_jax.files.locate`
@@ -34,9 +34,11 @@ def digest(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def load(policy: str = "sac", checkpoint: str | None = None):
+def load(policy: str = "sac", checkpoint: str | None = None, layout: features.FeatureLayout = features.DEFAULT_LAYOUT):
     """``(policy_fn, description)`` for ``policy`` ``sac`` (``checkpoint``, default the shipped
-    policy) or ``straight``; ``CheckpointError`` for a missing or unusable file."""
+    policy) or ``straight``; ``CheckpointError`` for a missing or unusable file, and its
+    ``GridMismatchError`` for a policy whose card records another depth grid than ``layout``
+    (the env's, :attr:`xuav_jax.sim.env.NavEnv.layout`)."""
     if policy == "straight":
         from xuav_jax.flight.baselines import straight_policy
 
@@ -46,13 +48,13 @@ def load(policy: str = "sac", checkpoint: str | None = None):
     if policy != "sac":
         raise CheckpointError(f"unknown policy {policy!r}; valid: {', '.join(POLICIES)}")
     path = Path(checkpoint) if checkpoint else default_policy()
-    fn, card = load_policy(path, features.NUM_FEATURES, features.NUM_ACTIONS)
+    fn, card = load_policy(path, action_size=features.NUM_ACTIONS, layout=layout)
     return fn, {"policy": "sac", "checkpoint": portable(path), "checkpoint_sha256": digest(path),
                 "card_env_steps": card.get("env_steps")}
 
 
 def numpy_forward(params: dict, obs: np.ndarray) -> np.ndarray:
-    """The deterministic action ``(..., A)`` of exported policy ``params`` for raw ``obs`` ``(..., 29)``,
+    """The deterministic action ``(..., A)`` of exported policy ``params`` for raw ``obs`` ``(..., F)``,
     in float32 numpy: normalise, ReLU hidden layers ``hidden_0 .. hidden_{L-1}``, a ``head`` whose
     first ``A`` outputs are the Gaussian mean (the last ``A`` its log-std, unused here), ``tanh``."""
     layers = params["actor"]["params"]

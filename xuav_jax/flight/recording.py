@@ -1,9 +1,10 @@
 """Evaluation recordings (``episodes.npz``): what ``eval`` writes and ``explain``/``report`` read.
 
-Per step: ``xy`` (T + 1, N, 2), ``yaw`` (T + 1, N), ``obs`` (T, N, 29), ``action`` (T, N, 2);
+Per step: ``xy`` (T + 1, N, 2), ``yaw`` (T + 1, N), ``obs`` (T, N, F), ``action`` (T, N, 2);
 per episode: ``goal`` (N, 2), ``outcome`` (N,) (index into ``outcome_names``), ``length`` (N,);
 and the provenance: ``scene``, ``scene_seed`` (-1 = the committed scene), ``seed``, ``policy``,
-``checkpoint``, ``checkpoint_sha256``.  Writes are atomic (a killed ``eval`` leaves the previous
+``checkpoint``, ``checkpoint_sha256``, ``grid_rows``, ``grid_cols`` (the depth grid, :func:`layout`;
+a recording without them is of the 5 x 5 grid; ``F`` its feature count, 29 for 5 x 5).  Writes are atomic (a killed ``eval`` leaves the previous
 file whole); :func:`read` checks everything and raises :class:`RecordingError` (one line) for
 a file that is missing, truncated, not a recording, of other features than these, or whose
 flights hold a non-finite value or an outcome that is not an index of ``outcome_names``.
@@ -26,6 +27,21 @@ PER_EPISODE = ("goal", "outcome", "length")
 
 class RecordingError(UserError):
     """A recording that cannot be read or does not fit (one-line message)."""
+
+
+def layout(rec: dict) -> features.FeatureLayout:
+    """The depth grid a recording's observations are of (5 x 5 when it names none)."""
+    d = features.DEFAULT_LAYOUT
+    return features.FeatureLayout(int(rec.get("grid_rows", d.rows)), int(rec.get("grid_cols", d.cols)))
+
+
+def check_layout(rec: dict, want: features.FeatureLayout, path) -> None:
+    """``RecordingError`` unless the recording is of the ``want`` depth grid (the env's)."""
+    have = layout(rec)
+    if have != want:
+        raise RecordingError(f"recording {path} is of a {have} depth grid but the environment has {want}: pass "
+                             f"--set env.camera.grid_rows={have.rows} env.camera.grid_cols={have.cols}, or re-run "
+                             "python -m xuav_jax.eval with this grid")
 
 
 def write(path, rec: dict, **meta) -> None:
@@ -60,8 +76,12 @@ def read(path) -> dict:
     if missing:
         raise RecordingError(f"recording {path} has no {', '.join(missing)}; re-run python -m xuav_jax.eval")
     obs, n = rec["obs"], rec["outcome"].shape[0] if rec["outcome"].ndim == 1 else -1
+    try:
+        grid = layout(rec)
+    except (TypeError, ValueError):
+        raise RecordingError(f"recording {path} has a grid_rows or grid_cols that is not a number; re-run python -m xuav_jax.eval") from None
     shapes_ok = (
-        obs.ndim == 3 and obs.shape[2] == features.NUM_FEATURES and n == obs.shape[1]
+        obs.ndim == 3 and obs.shape[2] == grid.num_features and n == obs.shape[1]
         and rec["action"].shape == obs.shape[:2] + (features.NUM_ACTIONS,)
         and rec["xy"].shape == (obs.shape[0] + 1, n, 2) and rec["yaw"].shape == (obs.shape[0] + 1, n)
         and rec["goal"].shape == (n, 2) and rec["length"].shape == (n,)
@@ -69,8 +89,8 @@ def read(path) -> dict:
     )
     if not shapes_ok:
         what = f"{obs.shape[-1]}-feature observations" if obs.ndim == 3 else "arrays of the wrong shape"
-        raise RecordingError(f"recording {path} does not fit this version ({what}; expected {features.NUM_FEATURES} "
-                             "features per step); re-run python -m xuav_jax.eval")
+        raise RecordingError(f"recording {path} does not fit this version ({what}; expected {grid.num_features} "
+                             f"features per step of its {grid} depth grid); re-run python -m xuav_jax.eval")
     _check_values(path, rec)
     return rec
 

@@ -127,7 +127,8 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
     if trained["env_steps"] < config.train.total_env_steps:
         log(f"training stopped by the wall-clock cap (train.time_budget_s) at {trained['env_steps']:,} of "
             f"{config.train.total_env_steps:,} env steps: the table is of those policies, not of the recipe")
-    stacked = [load_policy_params(locate(r["run_dir"]) / "policy", env.observation_size, env.action_size)[0] for r in per_seed]
+    stacked = [load_policy_params(locate(r["run_dir"]) / "policy", action_size=env.action_size,
+                                  layout=env.layout)[0] for r in per_seed]
     params = jax.tree.map(lambda *x: jax.numpy.stack(x), *stacked)
     previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
     same = previous.get("seeds_trained") == seeds and previous.get("env_steps") == trained["env_steps"] \
@@ -136,7 +137,8 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
     keys = jax.numpy.tile(jax.random.split(jax.random.PRNGKey(0), episodes), (len(seeds), 1))  # eval's episodes, every seed
     for scene, scene_seed in rows:
         if (scene, scene_seed) not in done:
-            row_env = make_env(EnvConfig(scene=scene, scene_seed=scene_seed))
+            # the paper's row env, seen by the camera the seeds were trained with (its grid: their inputs)
+            row_env = make_env(EnvConfig(scene=scene, scene_seed=scene_seed, camera=config.env.camera))
             rates = success_rates(row_env, params, episodes, keys)
             done[(scene, scene_seed)] = {"scene": scene, "scene_seed": scene_seed, "per_seed": rates}
             log(f"{scene} {scene_seed or 'committed'}: " + " ".join(f"{100 * r['success_rate']:.0f}" for r in rates))

@@ -59,7 +59,7 @@ def evaluate(config: EnvConfig, episodes: int, seed: int, policy: str, checkpoin
     import jax
     from tqdm import tqdm
 
-    policy_fn, desc = policies.load(policy, checkpoint)
+    policy_fn, desc = policies.load(policy, checkpoint, config.camera.layout)  # a policy of another grid: before the env
     env = env or make_env(config)
     jitted = jax.jit(policy_fn)
     bar = tqdm(total=episodes, desc=row_label(config, policy), unit="ep", disable=quiet, leave=False)
@@ -81,7 +81,8 @@ def evaluate(config: EnvConfig, episodes: int, seed: int, policy: str, checkpoin
     tag = "" if policy == "sac" else f"_{policy}"
     recording.write(out_dir / f"episodes{tag}.npz", rec, scene=config.scene,
                     scene_seed=-1 if config.scene_seed is None else config.scene_seed, seed=seed, policy=policy,
-                    checkpoint=desc.get("checkpoint", ""), checkpoint_sha256=desc.get("checkpoint_sha256", ""))
+                    checkpoint=desc.get("checkpoint", ""), checkpoint_sha256=desc.get("checkpoint_sha256", ""),
+                    grid_rows=config.camera.grid_rows, grid_cols=config.camera.grid_cols)
     atomic_write_bytes(out_dir / f"table{tag}.json", (json.dumps(row, indent=2) + "\n").encode())
     if plot:
         plot_topview(env.scene_model, rec, out_dir / f"topview{tag}.png", f"{row['label']}: {100 * row['success_rate']:.0f}% success")

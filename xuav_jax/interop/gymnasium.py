@@ -6,9 +6,9 @@ call its jitted ``reset``/``step``; observations, rewards and flags come back as
 
 Spaces (the same for one UAV; the vector env batches them):
 
-* observation ``Box((29,), float32)``: the features of
-  :data:`xuav_jax.sim.features.FEATURE_NAMES`, in that order: ``Depth_11 .. Depth_55`` in
-  [0, 1] (``(20 m - closest depth) / 20 m`` per cell of the 5 x 5 grid, 0 = nothing within
+* observation ``Box((F,), float32)`` (``F = 29`` for the default 5 x 5 depth grid): the features
+  of the env's :attr:`~xuav_jax.sim.env.NavEnv.layout`, in that order: ``Depth_11 .. Depth_55`` in
+  [0, 1] (``(20 m - closest depth) / 20 m`` per cell of the camera's grid, 0 = nothing within
   20 m), ``2D Distance`` (to the goal / 120 m, >= 0), ``Relative Yaw`` (theta / pi in [-1, 1],
   positive = goal to the right), ``Velocity`` (planar speed / 8 m/s, >= 0), ``Yaw Rate``
   (omega / 80 deg/s, positive = turning right).  Distance, velocity and yaw rate have no
@@ -73,13 +73,14 @@ class ResetNeeded(GymnasiumError, gymnasium.error.ResetNeeded):
     """``step`` before the first ``reset``, or on an episode that has ended."""
 
 
-def observation_space() -> spaces.Box:
-    """One UAV's observation space: 29 float32 features (bounds in the module docstring)."""
-    low = np.zeros(features.NUM_FEATURES, np.float32)
-    high = np.full(features.NUM_FEATURES, np.inf, np.float32)
-    high[: features.NUM_DEPTH] = 1.0
-    low[features.IDX_RELATIVE_YAW], high[features.IDX_RELATIVE_YAW] = -1.0, 1.0
-    low[features.IDX_YAW_RATE] = -np.inf
+def observation_space(layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> spaces.Box:
+    """One UAV's observation space: ``layout.num_features`` float32 features (bounds in the module
+    docstring; the env's is ``observation_space(nav.layout)``)."""
+    low = np.zeros(layout.num_features, np.float32)
+    high = np.full(layout.num_features, np.inf, np.float32)
+    high[: layout.num_depth] = 1.0
+    low[layout.relative_yaw], high[layout.relative_yaw] = -1.0, 1.0
+    low[layout.yaw_rate] = -np.inf
     return spaces.Box(low, high, dtype=np.float32)
 
 
@@ -167,7 +168,7 @@ class UavNavEnv(gymnasium.Env):
 
     def __init__(self, env: NavEnv | EnvConfig | str = "suburban"):
         self.nav = _nav_env(env)
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.nav.layout)
         self.action_space = action_space()
         self._reset_fn, self._step_fn = _single_programs(self.nav)
         self._state = None
@@ -200,7 +201,7 @@ class UavNavEnv(gymnasium.Env):
         return obs, {"outcome": str(_OUTCOME_NAMES[outcome]), "step": int(step)}
 
     def step(self, action):
-        """One 10 Hz control step: ``(obs (29,), reward, terminated, truncated, info)``."""
+        """One 10 Hz control step: ``(obs (F,), reward, terminated, truncated, info)``."""
         if self._ended:
             raise ResetNeeded("call reset() first: " + ("no episode has started" if self._state is None
                                                        else "the episode has ended"))
@@ -228,7 +229,7 @@ class UavNavVectorEnv(VectorEnv):
             raise GymnasiumError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.num_envs = int(num_envs)
         self.nav = _nav_env(env)
-        self.single_observation_space = observation_space()
+        self.single_observation_space = observation_space(self.nav.layout)
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -255,7 +256,7 @@ class UavNavVectorEnv(VectorEnv):
         return jnp.stack(keys)
 
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
-        """Reset every sub-env (or those of ``options["reset_mask"]``): ``(obs (N, 29), info)``."""
+        """Reset every sub-env (or those of ``options["reset_mask"]``): ``(obs (N, F), info)``."""
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if options:
@@ -280,7 +281,7 @@ class UavNavVectorEnv(VectorEnv):
 
     def step(self, actions):
         """One 10 Hz control step of every sub-env, actions (N, 2):
-        ``(obs (N, 29), rewards (N,), terminated (N,), truncated (N,), info)``."""
+        ``(obs (N, F), rewards (N,), terminated (N,), truncated (N,), info)``."""
         if self._state is None:
             raise ResetNeeded("call reset() before step()")
         actions = _actions(actions, (self.num_envs, features.NUM_ACTIONS))

@@ -6,7 +6,7 @@ the policy without Python or JAX.
 
 The graph is :func:`xuav_jax.flight.policy.numpy_forward`, node for node::
 
-    obs (N, 29) float32 -> Sub(obs_mean) -> Div(obs_std)
+    obs (N, F) float32 -> Sub(obs_mean) -> Div(obs_std)
         -> [MatMul(hidden_i.kernel) -> Add(hidden_i.bias) -> Relu] for each hidden layer
         -> MatMul(head.kernel[:, :2]) -> Add(head.bias[:2]) -> Tanh -> action (N, 2) float32
 
@@ -20,8 +20,9 @@ nothing a tracer's version could change in the graph), and it reads the exported
 not the training code's flax module.  Opset 17 and IR version 8 (ONNX 1.12's) keep the file
 loadable by runtimes older than the pinned one, as flight computers tend to carry.
 
-Inputs: ``obs`` (N, 29) float32, the raw (unnormalised) features of
-:data:`xuav_jax.sim.features.FEATURE_NAMES` in that order (see :data:`INPUT_DOC`); the
+Inputs: ``obs`` (N, F) float32, the raw (unnormalised) features of the depth grid the policy's
+card records (``F = 29`` for the default 5 x 5; :class:`xuav_jax.sim.features.FeatureLayout`)
+in that order (see :func:`input_doc`); the
 policy's normaliser is inside the graph.  Outputs: ``action`` (N, 2) float32 in [-1, 1]
 (see :data:`OUTPUT_DOC`).  The file's metadata (``metadata_props``) repeats both, names the
 features in order and records the source policy's SHA-256 and env steps.
@@ -41,15 +42,21 @@ OPSET = 17
 IR_VERSION = 8
 INPUT_NAME, OUTPUT_NAME = "obs", "action"
 
-INPUT_DOC = (
-    f"obs (N, {features.NUM_FEATURES}) float32, raw features in this order: "
-    f"{', '.join(features.DEPTH_FEATURES[:1])} .. {features.DEPTH_FEATURES[-1]} (the 5 x 5 depth grid, row-major, "
-    f"row 1 = top of the image, column 1 = left): (20 m - closest planar depth in the cell) / 20 m, "
-    f"0 when nothing lies within 20 m; 2D Distance: distance to the goal in metres / 120 m; "
-    f"Relative Yaw: angle to turn right to face the goal in radians / pi, in [-1, 1]; "
-    f"Velocity: planar speed in m/s / 8 m/s; Yaw Rate: yaw rate in rad/s / (80 deg/s in rad/s), "
-    f"positive = turning right (clockwise seen from above). Not normalised: the graph normalises."
-)
+def input_doc(layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> str:
+    """What the graph's input is, for a policy of ``layout``'s depth grid."""
+    return (
+        f"obs (N, {layout.num_features}) float32, raw features in this order: "
+        f"{layout.depth_names[0]} .. {layout.depth_names[-1]} (the {layout.rows} x {layout.cols} depth grid, row-major, "
+        f"row 1 = top of the image, column 1 = left): (20 m - closest planar depth in the cell) / 20 m, "
+        f"0 when nothing lies within 20 m; 2D Distance: distance to the goal in metres / 120 m; "
+        f"Relative Yaw: angle to turn right to face the goal in radians / pi, in [-1, 1]; "
+        f"Velocity: planar speed in m/s / 8 m/s; Yaw Rate: yaw rate in rad/s / (80 deg/s in rad/s), "
+        f"positive = turning right (clockwise seen from above). Not normalised: the graph normalises."
+    )
+
+
+INPUT_DOC = input_doc()
+"""the input of a policy of the default 5 x 5 grid"""
 OUTPUT_DOC = (
     f"action (N, {features.NUM_ACTIONS}) float32 in [-1, 1], the deterministic action tanh(mean): "
     f"[velocity, yaw rate]; velocity command = (action[0] + 1) / 2 * 8 m/s along the heading, "
@@ -59,9 +66,16 @@ OUTPUT_DOC = (
 
 def build_model(params: dict, card: dict | None = None, source: str = "", sha256: str = ""):
     """The ``onnx.ModelProto`` of exported policy ``params`` (what ``load_policy_params`` returns,
-    as numpy); ``card``, ``source`` and ``sha256`` describe it in the metadata."""
+    as numpy); ``card`` (its depth grid names the inputs), ``source`` and ``sha256`` describe it in
+    the metadata."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
+
+    from xuav_jax.sac.checkpoint import policy_grid
+
+    card = card or {}
+    layout = policy_grid(card)
+    in_doc = input_doc(layout)
 
     layers = params["actor"]["params"]
     depth = sum(1 for name in layers if name.startswith("hidden_"))
@@ -87,18 +101,17 @@ def build_model(params: dict, card: dict | None = None, source: str = "", sha256
     obs_size = weights["obs_mean"].shape[0]
     graph = helper.make_graph(
         nodes, "xuav_jax_policy",
-        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", obs_size], INPUT_DOC)],
+        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", obs_size], in_doc)],
         [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", actions], OUTPUT_DOC)],
         initializer=[numpy_helper.from_array(a, name) for name, a in weights.items()],
-        doc_string="xuav_jax deterministic UAV navigation policy: raw 29 features in, [velocity, yaw rate] commands out",
+        doc_string=f"xuav_jax deterministic UAV navigation policy: raw {obs_size} features in, [velocity, yaw rate] commands out",
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="xuav_jax",
-                              ir_version=IR_VERSION, doc_string=f"{INPUT_DOC}\n{OUTPUT_DOC}")
-    card = card or {}
+                              ir_version=IR_VERSION, doc_string=f"{in_doc}\n{OUTPUT_DOC}")
     meta = {
-        "inputs": INPUT_DOC,
+        "inputs": in_doc,
         "outputs": OUTPUT_DOC,
-        "feature_names": json.dumps(list(features.FEATURE_NAMES)),
+        "feature_names": json.dumps(list(layout.names)),
         "action_names": json.dumps(list(features.ACTION_NAMES)),
         "source_policy": source,
         "source_policy_sha256": sha256,
@@ -124,7 +137,7 @@ def export(policy: str | Path | None, out: str | Path) -> dict:
 
     from xuav_jax.files import atomic_write_bytes
     from xuav_jax.flight.policy import default_policy, digest
-    from xuav_jax.sac.checkpoint import load_policy_params
+    from xuav_jax.sac.checkpoint import load_policy_params, policy_grid
 
     try:
         import onnx  # noqa: F401
@@ -133,7 +146,11 @@ def export(policy: str | Path | None, out: str | Path) -> dict:
     path = Path(policy) if policy else default_policy()
     if not path.is_file():
         raise OnnxExportError(f"policy {path} does not exist")
-    params, card = load_policy_params(path, features.NUM_FEATURES, features.NUM_ACTIONS)
+    params, card = load_policy_params(path, action_size=features.NUM_ACTIONS)
+    grid = policy_grid(card)
+    if card.get("obs_size") != grid.num_features:
+        raise OnnxExportError(f"policy {path} has {card.get('obs_size')} inputs but its card's {grid} depth grid "
+                              f"needs {grid.num_features}")
     model = build_model(jax.device_get(params), card, source=path.name, sha256=digest(path))
     data = model.SerializeToString()
     atomic_write_bytes(out, data)

@@ -5,7 +5,7 @@ xuav_jax.explain`` does (re-running the evaluation when there is none or it was 
 weights; an explicit ``--recording`` of other weights is refused) and writes
 ``runs/report/<scene>/report.html`` (or ``--out``): one self-contained file, no network
 request, with the top view of every flight by outcome (Fig. 4; click one to open it), and for
-the open flight a timeline with a scrubber, and at each step the 5x5 depth grid, the
+the open flight a timeline with a scrubber, and at each step the depth grid (the env's, 5x5 by default), the
 re-rendered depth image with the flood-filled obstacles (IV-B), both actions, the window's
 classes, text and per-feature contributions (Fig. 5), the Table I row and the provenance.
 
@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"attribution method of the explanations (default {DEFAULT_METHOD}; gradient is the paper's)")
     p.add_argument("--reference", default=DEFAULT_REFERENCE,
                    help=f"what contributions are measured against: {' or '.join(REFERENCES)} (of the recording), "
-                        f"or 29 comma-separated feature values (default {DEFAULT_REFERENCE})")
+                        f"or one comma-separated value per feature, 29 for the 5x5 grid (default {DEFAULT_REFERENCE})")
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
@@ -98,10 +98,10 @@ def _load(args):
     return recording_for(args.scene, args.recording, args.checkpoint, args.episodes, args.seed, args.overrides)
 
 
-def _policy(checkpoint: str):
+def _policy(checkpoint: str, layout):
     from xuav_jax.flight import policy
 
-    return policy.load("sac", checkpoint)
+    return policy.load("sac", checkpoint, layout)
 
 
 def provenance(rec: dict, rec_path: Path, checkpoint: str, method: str, open_episode: int, command: str = "") -> dict:
@@ -142,7 +142,8 @@ def _run(args) -> int:
     from xuav_jax.report import atomic_write_bytes
     from xuav_jax.sim.env import EnvConfig
 
-    cli.configured(args, Config(env=EnvConfig(scene=args.scene)))  # a bad override: before any work
+    env_config = cli.configured(args, Config(env=EnvConfig(scene=args.scene))).env  # a bad override: before any work
+    layout = env_config.camera.layout
     if args.no_html and args.glb is None and args.video is None:
         raise UsageError("--no-html leaves nothing to write: add --glb PATH or --video")
     base = Path("runs") / "report" / args.scene
@@ -164,7 +165,7 @@ def _run(args) -> int:
     k = args.episode
     if k >= n_eps:
         raise UsageError(f"episode {k} is not in {rec_path} (episodes 0..{n_eps - 1})")
-    policy_fn, _ = _policy(checkpoint)
+    policy_fn, _ = _policy(checkpoint, layout)
 
     from xuav_jax.explain.attribution import get_method
     from xuav_jax.explain.sources import parse_reference
@@ -173,18 +174,18 @@ def _run(args) -> int:
 
     scene, seed = str(rec.get("scene", args.scene)), int(rec.get("scene_seed", -1))
     model = load_model(scene, None if seed < 0 else seed)
-    reference = parse_reference(args.reference, rec) if get_method(args.method).uses_reference else None
+    reference = parse_reference(args.reference, rec, layout) if get_method(args.method).uses_reference else None
     meta = provenance(rec, rec_path, checkpoint, args.method, k, cli.command("xuav_jax.report", args))
     t0 = time.perf_counter()
     explained = explain_episodes(policy_fn, rec, range(n_eps) if html_path else [k], args.method, args.window_size,
-                                 reference)
+                                 reference, layout)
     t_explain = time.perf_counter() - t0
 
     if html_path:
         from xuav_jax.report.data import payload
         from xuav_jax.report.html import page
 
-        manifest, blob = payload(rec, explained, model, meta, args.window_size)
+        manifest, blob = payload(rec, explained, model, meta, args.window_size, env_config.camera)
         data = page(manifest, blob, f"Flight report: {meta['scene_label']}")
         atomic_write_bytes(_make(html_path), data)
         print(f"wrote {html_path} ({len(data) / 1e6:.1f} MB, {n_eps} flights, {sum(map(len, explained.values()))} "

@@ -36,19 +36,20 @@ _CHUNK = 1024  # windows per attribution call: one compiled shape whatever the r
 
 
 def window_attributions(method: str, policy_fn, windows: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-    """Attributions (n, 2, 29) of the two actions to the 29 features for windows (n, size, 29):
+    """Attributions (n, 2, F) of the two actions to the F features for windows (n, size, F):
     :func:`xuav_jax.explain.attribution.window_attribution` of ``method`` against ``reference``
-    (29,) (unused by the paper's gradient), vmapped over windows in fixed-size chunks."""
+    (F,) (unused by the paper's gradient), vmapped over windows in fixed-size chunks."""
     import jax
     import jax.numpy as jnp
 
     from xuav_jax.explain.attribution import get_method, window_attribution
 
     m = get_method(method)
-    ref = jnp.zeros(features.NUM_FEATURES, jnp.float32) if reference is None else jnp.asarray(reference, jnp.float32)
-    batched = jax.jit(jax.vmap(lambda w: window_attribution(policy_fn, w, ref, m)))
     windows = np.asarray(windows, np.float32)
-    out = np.zeros((len(windows), features.NUM_ACTIONS, features.NUM_FEATURES), np.float32)
+    nf = windows.shape[-1]
+    ref = jnp.zeros(nf, jnp.float32) if reference is None else jnp.asarray(reference, jnp.float32)
+    batched = jax.jit(jax.vmap(lambda w: window_attribution(policy_fn, w, ref, m)))
+    out = np.zeros((len(windows), features.NUM_ACTIONS, nf), np.float32)
     for start in range(0, len(windows), _CHUNK):
         part = windows[start:start + _CHUNK]
         padded = np.zeros((_CHUNK,) + windows.shape[1:], np.float32)
@@ -58,10 +59,12 @@ def window_attributions(method: str, policy_fn, windows: np.ndarray, reference: 
 
 
 def explain_episodes(policy_fn, rec: dict, episodes, method: str = DEFAULT_METHOD, size: int = DEFAULT_WINDOW,
-                     reference: np.ndarray | None = None) -> dict[int, list[WindowExplanation]]:
+                     reference: np.ndarray | None = None,
+                     layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> dict[int, list[WindowExplanation]]:
     """Every window of each episode in ``episodes``: ``{k: [window W = 0 .. L - size]}``.
 
-    One batched attribution call for all windows, then :func:`explain_window` per window.
+    One batched attribution call for all windows, then :func:`explain_window` per window;
+    ``layout`` is the recording's depth grid (the env's).
     """
     spans, stacks = [], []
     for k in episodes:
@@ -72,13 +75,14 @@ def explain_episodes(policy_fn, rec: dict, episodes, method: str = DEFAULT_METHO
         if n:
             idx = np.arange(n)[:, None] + np.arange(size)[None, :]
             stacks.append(obs[idx])
-    windows = np.concatenate(stacks) if stacks else np.zeros((0, size, features.NUM_FEATURES), np.float32)
+    windows = np.concatenate(stacks) if stacks else np.zeros((0, size, layout.num_features), np.float32)
     attributions = window_attributions(method, policy_fn, windows, reference)
     out, at = {}, 0
     for k, n in spans:
         length = int(rec["length"][k])
         obs, act = rec["obs"][:length, k], rec["action"][:length, k]
-        out[k] = [explain_window(lambda _window, g=attributions[at + w]: g, obs, act, w, size) for w in range(n)]
+        out[k] = [explain_window(lambda _window, g=attributions[at + w]: g, obs, act, w, size, layout=layout)
+                  for w in range(n)]
         at += n
     return out
 
@@ -201,13 +205,15 @@ class _Blob:
 
 
 def payload(rec: dict, explained: dict[int, list[WindowExplanation]], model, meta: dict,
-            size: int = DEFAULT_WINDOW) -> tuple[dict, str]:
+            size: int = DEFAULT_WINDOW, camera=None) -> tuple[dict, str]:
     """The page's manifest (JSON) and data blob (base64 of deflated typed arrays).
 
-    Per step of every episode: position and yaw (``L + 1`` poses), the 29 features and both
-    actions; per window: its attributions (2, 29), classes, chosen features and text lines
+    Per step of every episode: position and yaw (``L + 1`` poses), the F features and both
+    actions; per window: its attributions (2, F), classes, chosen features and text lines
     (indices into a table of distinct lines).  ``meta`` (scene, provenance, open episode)
-    goes into the manifest as it is.
+    goes into the manifest as it is.  ``camera`` is the env's
+    (:class:`xuav_jax.sim.depth.CameraConfig`, default ``CameraConfig()``): its depth grid names
+    the features and splits the page's re-rendered depth image.
     """
     from xuav_jax.explain.visual import VisualConfig
     from xuav_jax.scenes.layout import FLIGHT_ALTITUDE, WORKSPACE_HALF
@@ -246,7 +252,9 @@ def payload(rec: dict, explained: dict[int, list[WindowExplanation]], model, met
     blob.add("yaw", np.concatenate(yaw).astype(np.float32))
     blob.add("obs", np.concatenate(obs).astype(np.float32))
     blob.add("action", np.concatenate(act).astype(np.float32))
-    nf = features.NUM_FEATURES
+    cam, vis = camera or CameraConfig(), VisualConfig()
+    layout = cam.layout
+    nf = layout.num_features
     blob.add("grad", np.asarray(grads, np.float32).reshape(-1, features.NUM_ACTIONS, nf))
     blob.add("cls", np.asarray(cls, np.uint8).reshape(-1, features.NUM_ACTIONS))
     blob.add("chosen", np.asarray(chosen, np.int8).reshape(-1, features.NUM_ACTIONS, 3))
@@ -260,14 +268,13 @@ def payload(rec: dict, explained: dict[int, list[WindowExplanation]], model, met
     blob.add("geom_radius", np.array([o.radius for o in obs_list], np.float64))
     import matplotlib
 
-    cam, vis = CameraConfig(), VisualConfig()
     turbo = (matplotlib.colormaps["turbo_r"](np.linspace(0, 1, 256))[:, :3] * 255).round().astype(int)
     manifest = {
         **meta,
         "episodes": episodes,
         "window_size": size,
         "table": table_row(rec),
-        "feature_names": list(features.FEATURE_NAMES),
+        "feature_names": list(layout.names),
         "action_names": list(features.ACTION_NAMES),
         "velocity_classes": list(VELOCITY_CLASSES),
         "yaw_classes": list(YAW_CLASSES),
@@ -275,8 +282,8 @@ def payload(rec: dict, explained: dict[int, list[WindowExplanation]], model, met
         "outcome_colours": OUTCOME_COLOURS,
         "constants": {"v_max": features.V_MAX, "omega_max": features.OMEGA_MAX, "depth_range": features.DEPTH_RANGE,
                       "goal_distance": features.GOAL_DISTANCE, "altitude": FLIGHT_ALTITUDE,
-                      "workspace_half": WORKSPACE_HALF, "grid_rows": features.GRID_ROWS,
-                      "grid_cols": features.GRID_COLS, "obstacle_min_value": OBSTACLE_MIN_VALUE},
+                      "workspace_half": WORKSPACE_HALF, "grid_rows": layout.rows,
+                      "grid_cols": layout.cols, "obstacle_min_value": OBSTACLE_MIN_VALUE},
         "camera": {"fov_h_deg": cam.fov_h_deg, "fov_v_deg": cam.fov_v_deg, "rows": cam.rows * vis.upscale,
                    "cols": cam.cols * vis.upscale, "forward_offset": cam.forward_offset,
                    "horizontal_reach": cam.horizontal_reach},

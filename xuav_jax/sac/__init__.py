@@ -9,6 +9,7 @@ for tests.
 
 from xuav_jax.sac.checkpoint import (
     CheckpointError,
+    GridMismatchError,
     export_policy,
     load_checkpoint,
     load_policy,
@@ -22,6 +23,7 @@ from xuav_jax.sac.training import Trainer, TrainingState, make_trainer
 
 __all__ = [
     "CheckpointError",
+    "GridMismatchError",
     "SACConfig",
     "TrainConfig",
     "Trainer",

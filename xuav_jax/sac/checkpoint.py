@@ -26,6 +26,7 @@ from flax import serialization
 from xuav_jax.errors import UserError
 from xuav_jax.files import atomic_write_bytes  # noqa: F401  (re-exported: callers import it from here)
 from xuav_jax.sac.networks import actor_from_params, policy_apply
+from xuav_jax.sim.features import FeatureLayout
 from xuav_jax.tree import to_dict
 
 CHECKPOINT_FORMAT = "xuav_jax.sac.checkpoint/2"
@@ -34,6 +35,10 @@ POLICY_FORMAT = "xuav_jax.sac.policy/1"
 
 class CheckpointError(UserError):
     """A missing, corrupt or mismatching checkpoint or policy file (one-line message)."""
+
+
+class GridMismatchError(CheckpointError):
+    """A policy trained on another depth grid than the env's (one line naming both)."""
 
 
 def _read_msgpack(path: Path, what: str) -> dict:
@@ -171,13 +176,44 @@ FORWARD_PASS = (
 )
 
 
+def input_text(layout: FeatureLayout) -> str:
+    """What a card says its inputs are."""
+    return (f"the {layout.num_features} features of xuav_jax.sim.features.FeatureLayout({layout.rows}, {layout.cols}).names "
+            f"(the {layout.rows} x {layout.cols} depth grid row-major, then 2D Distance, Relative Yaw, Velocity, Yaw Rate), "
+            "in that order, unnormalised")
+
+
+def policy_grid(card: dict) -> FeatureLayout:
+    """The depth grid a policy card records (``grid_rows``, ``grid_cols``; else its config's
+    camera; a card from before grids were configurable means the paper's 5 x 5)."""
+    camera = ((card.get("config") or {}).get("env") or {}).get("camera") or {}
+    default = FeatureLayout()
+    rows = card.get("grid_rows", camera.get("grid_rows", default.rows))
+    cols = card.get("grid_cols", camera.get("grid_cols", default.cols))
+    return FeatureLayout(int(rows), int(cols))
+
+
+def check_grid(source: str, card: dict, layout: FeatureLayout) -> None:
+    """:class:`GridMismatchError` unless the card's depth grid is ``layout``'s."""
+    have = policy_grid(card)
+    if have != layout:
+        raise GridMismatchError(
+            f"{source} was trained on a {have.rows}x{have.cols} depth grid but the environment has {layout.rows}x{layout.cols}: "
+            f"pass --set env.camera.grid_rows={have.rows} env.camera.grid_cols={have.cols}, or a policy trained on "
+            f"{layout.rows}x{layout.cols}")
+
+
 def export_policy(path, policy_params: dict, config, obs_size: int, action_size: int, card: dict | None = None):
     """Write ``<path>.msgpack`` (params for ``policy_apply``) and the JSON card ``<path>.json``.
 
-    ``policy_params`` is ``Trainer.policy_params(ts)``; ``config`` the run's config tree.
+    ``policy_params`` is ``Trainer.policy_params(ts)``; ``config`` the run's config tree (its
+    camera's depth grid is recorded as ``grid_rows``, ``grid_cols``).
     ``card`` adds fields to the card (env name, env steps, success rate, ...).  Returns the two paths.
     """
     msgpack_path, card_path = _policy_paths(path)
+    camera = getattr(getattr(config, "env", None), "camera", None)
+    layout = camera.layout if camera is not None else None
+    grid = {} if layout is None else {"grid_rows": layout.rows, "grid_cols": layout.cols}
     params = jax.device_get(policy_params)
     content = {
         "format": POLICY_FORMAT,
@@ -189,10 +225,11 @@ def export_policy(path, policy_params: dict, config, obs_size: int, action_size:
         "format": POLICY_FORMAT,
         "obs_size": int(obs_size),
         "action_size": int(action_size),
+        **grid,
         "actor_hidden": list(actor_from_params(params["actor"]).hidden),
         "activation": "relu",
         "forward_pass": FORWARD_PASS,
-        "inputs": "the 29 features of xuav_jax.sim.features.FEATURE_NAMES, in that order, unnormalised",
+        "inputs": "the env's observation, in order, unnormalised" if layout is None else input_text(layout),
         "outputs": "[velocity action, yaw-rate action] in [-1, 1]: v = (a0 + 1) / 2 * 8 m/s, omega = a1 * 80 deg/s (positive = right)",
         "weights": msgpack_path.name,
         "config": to_dict(config),
@@ -203,8 +240,12 @@ def export_policy(path, policy_params: dict, config, obs_size: int, action_size:
     return msgpack_path, card_path
 
 
-def load_policy_params(path, obs_size: int | None = None, action_size: int | None = None) -> tuple[dict, dict]:
-    """``(params, card)`` of an exported policy; ``policy_apply(params, obs)`` runs it."""
+def load_policy_params(path, obs_size: int | None = None, action_size: int | None = None,
+                       layout: FeatureLayout | None = None) -> tuple[dict, dict]:
+    """``(params, card)`` of an exported policy; ``policy_apply(params, obs)`` runs it.
+
+    ``layout`` (the env's :class:`~xuav_jax.sim.features.FeatureLayout`) checks the card's depth
+    grid first (:class:`GridMismatchError`) and sets ``obs_size`` to its feature count."""
     msgpack_path, card_path = _policy_paths(path)
     if not card_path.is_file():
         raise CheckpointError(f"policy card {card_path} does not exist (export_policy writes it beside {msgpack_path.name})")
@@ -218,6 +259,9 @@ def load_policy_params(path, obs_size: int | None = None, action_size: int | Non
     for name in ("obs_size", "action_size"):
         if content.get(name) != card.get(name):
             raise CheckpointError(f"policy {msgpack_path} and its card disagree on {name}")
+    if layout is not None:
+        check_grid(f"policy {msgpack_path}", card, layout)
+        obs_size = layout.num_features
     _check_sizes(f"policy {msgpack_path}", card, obs_size, action_size)
     params = content.get("params")
     try:
@@ -235,13 +279,13 @@ def load_policy_params(path, obs_size: int | None = None, action_size: int | Non
     return jax.device_put(params), card
 
 
-def load_policy(path, obs_size: int | None = None, action_size: int | None = None):
+def load_policy(path, obs_size: int | None = None, action_size: int | None = None, layout: FeatureLayout | None = None):
     """``(policy_fn, card)``: ``policy_fn(obs) -> action`` with the params bound.
 
     ``policy_fn`` is pure, jittable and differentiable w.r.t. ``obs`` ``(..., obs_size)``.
-    Pass ``obs_size``/``action_size`` to have them validated against the file.
+    Pass ``obs_size``/``action_size`` (or the env's ``layout``) to have them validated against the file.
     """
-    params, card = load_policy_params(path, obs_size, action_size)
+    params, card = load_policy_params(path, obs_size, action_size, layout)
 
     def policy_fn(obs):
         return policy_apply(params, obs)

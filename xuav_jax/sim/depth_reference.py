@@ -26,19 +26,23 @@ def camera_world(xy, yaw, cfg):
 
 
 class DenseReference:
-    """Closest planar depth per grid cell from ``mj_multiRay`` over a dense ray image (float64)."""
+    """Closest planar depth per grid cell from ``mj_multiRay`` over a dense ray image (float64):
+    ``rows x cols`` rays, by default the fewest at least 180 x 720 that the camera's grid divides
+    (180 x 720 for 5 x 5 and 3 x 3, 182 x 721 for 7 x 7): the same angular density for every grid."""
 
-    def __init__(self, model, cfg, rows: int = 180, cols: int = 720):
+    def __init__(self, model, cfg, rows: int | None = None, cols: int | None = None):
         from xuav_jax._quiet import mujoco
-        from xuav_jax.sim import depth, features
+        from xuav_jax.sim import depth
 
-        if rows % features.GRID_ROWS or cols % features.GRID_COLS:
-            raise ValueError(f"the reference image {cols} x {rows} must split into the 5 x 5 grid")
+        gr, gc = cfg.grid_rows, cfg.grid_cols
+        rows = gr * math.ceil(180 / gr) if rows is None else rows
+        cols = gc * math.ceil(720 / gc) if cols is None else cols
+        if rows % gr or cols % gc:
+            raise ValueError(f"the reference image {cols} x {rows} must split into the {gr} x {gc} grid")
         self.mujoco, self.model, self.cfg = mujoco, model, cfg
         self.data = mujoco.MjData(model)
         mujoco.mj_forward(model, self.data)
-        ref = dataclasses.replace(cfg, method="rays", cols_per_cell=cols // features.GRID_COLS,
-                                  rows_per_cell=rows // features.GRID_ROWS, col_groups=1)
+        ref = dataclasses.replace(cfg, method="rays", cols_per_cell=cols // gc, rows_per_cell=rows // gr, col_groups=1)
         self.rows, self.cols = rows, cols
         self.dirs = depth.ray_directions(ref).astype(np.float64)  # (rows * cols, 3), row-major
         self.uav = int(model.body("uav").id)
@@ -63,12 +67,14 @@ class DenseReference:
         return d.reshape(self.rows, self.cols)
 
     def cell_at(self, xy, yaw, cell: int, factor: int) -> float:
-        """Closest planar depth in one cell (0..24) from a ``factor`` times finer ray image there."""
+        """Closest planar depth in one cell (0 .. grid_rows * grid_cols - 1, row-major) from a
+        ``factor`` times finer ray image there."""
         ha, tv = math.radians(self.cfg.fov_h_deg), math.tan(math.radians(self.cfg.fov_v_deg / 2))
-        i, j = divmod(cell, 5)
-        nc, nr = factor * self.cols // 5, factor * self.rows // 5
-        az = ha / 2 - j * ha / 5 - (np.arange(nc) + 0.5) * ha / 5 / nc
-        k = tv - i * 2 * tv / 5 - (np.arange(nr) + 0.5) * 2 * tv / 5 / nr
+        gr, gc = self.cfg.grid_rows, self.cfg.grid_cols
+        i, j = divmod(cell, gc)
+        nc, nr = factor * self.cols // gc, factor * self.rows // gr
+        az = ha / 2 - j * ha / gc - (np.arange(nc) + 0.5) * ha / gc / nc
+        k = tv - i * 2 * tv / gr - (np.arange(nr) + 0.5) * 2 * tv / gr / nr
         kk, aa = np.meshgrid(k, az, indexing="ij")
         body = np.stack([np.cos(aa), np.sin(aa), kk * np.cos(aa)], -1).reshape(-1, 3)
         body /= np.linalg.norm(body, axis=1, keepdims=True)
@@ -78,9 +84,10 @@ class DenseReference:
         return float(d) if d <= self.cfg.depth_range else np.inf
 
     def cells(self, xy, yaw) -> np.ndarray:
-        """Closest planar depth per cell (25,), row-major, inf = vacant."""
+        """Closest planar depth per cell (grid_rows * grid_cols,), row-major, inf = vacant."""
         img = self.image(xy, yaw)
-        return img.reshape(5, self.rows // 5, 5, self.cols // 5).min(axis=(1, 3)).reshape(-1)
+        gr, gc = self.cfg.grid_rows, self.cfg.grid_cols
+        return img.reshape(gr, self.rows // gr, gc, self.cols // gc).min(axis=(1, 3)).reshape(-1)
 
 
 def feature_depths(values: np.ndarray, depth_range: float) -> np.ndarray:
@@ -90,7 +97,7 @@ def feature_depths(values: np.ndarray, depth_range: float) -> np.ndarray:
 
 
 def compare(cam: np.ndarray, ref: np.ndarray, tol: float = 0.1, depth_range: float = 20.0) -> dict:
-    """Figures of one camera's cell depths (N, 25) against the reference's (inf = vacant).
+    """Figures of one camera's cell depths (N, cells) against the reference's (inf = vacant).
 
     ``within_0.1m_of_reference``: both vacant, or both occupied within ``tol``;
     ``within_0.1m_as_features``: the same on the features' scale, where vacant reads as the
@@ -137,8 +144,8 @@ def witness(ref: DenseReference, window, cfg, xy, yaw, cell: int, levels: int = 
     from xuav_jax.sim import depth
     from xuav_jax.sim.depth import exact
 
-    u_all, w_all = depth.image_edges(cfg, 5, 5)
-    i, j = divmod(cell, 5)
+    u_all, w_all = depth.image_edges(cfg, cfg.grid_rows, cfg.grid_cols)
+    i, j = divmod(cell, cfg.grid_cols)
     u_hi, u_lo, w_hi, w_lo = u_all[j] + exact._TOL, u_all[j + 1] - exact._TOL, w_all[i] + exact._TOL, w_all[i + 1] - exact._TOL
     u0, u1, w0, w1 = u_all[j], u_all[j + 1], w_all[i], w_all[i + 1]
     xy32, yaw32 = jnp.asarray(xy, jnp.float32), jnp.float32(yaw)

@@ -110,7 +110,8 @@ def relative_yaw(xy, yaw, goal):
 
 
 class NavEnv(Env):
-    """UAV point-to-goal navigation with a 29-feature observation (see :mod:`xuav_jax.sim.features`)."""
+    """UAV point-to-goal navigation; the observation is :attr:`layout`'s features (29 for the default
+    5 x 5 depth grid, see :mod:`xuav_jax.sim.features`)."""
 
     def __init__(self, model, config: EnvConfig = EnvConfig(), scene_name: str = "scene", centres=None):
         tree.validate(config)
@@ -155,8 +156,13 @@ class NavEnv(Env):
 
     # ------------------------------------------------------------------ Env interface
     @property
+    def layout(self) -> features.FeatureLayout:
+        """The observation's names, counts and indices (the camera's depth grid)."""
+        return self.config.camera.layout
+
+    @property
     def observation_size(self) -> int:
-        return features.NUM_FEATURES
+        return self.layout.num_features
 
     @property
     def action_size(self) -> int:
@@ -172,13 +178,13 @@ class NavEnv(Env):
 
     # ------------------------------------------------------------------ pieces
     def depth_features(self, xy: jax.Array, yaw: jax.Array, key: jax.Array | None = None):
-        """(25,) depth features at a pose, and the culling overflow flag, from the env's
+        """(grid_rows * grid_cols,) depth features at a pose, and the culling overflow flag, from the env's
         :class:`~xuav_jax.sim.depth.Camera`; with depth noise (``key`` draws it), the grid of its
         noisy image (:mod:`xuav_jax.sim.disturbances`)."""
         return self.camera.features(xy, yaw, self.config.depth_noise, key)
 
     def observation(self, depth_feats, xy, yaw, qvel, goal) -> jax.Array:
-        """The 29 features in :data:`xuav_jax.sim.features.FEATURE_NAMES` order."""
+        """The observation (:attr:`layout`'s ``names`` order): the depth features, then the four state features."""
         state = jnp.stack([
             jnp.linalg.norm(goal - xy) / self.config.goal_distance,
             relative_yaw(xy, yaw, goal) / jnp.pi,

@@ -1,14 +1,19 @@
-"""The 29 observation features: names, order and normalisation (one source of truth).
+"""The observation features: names, order and normalisation (one source of truth).
 
-Order (paper III-A): the 25 depth-grid features ``Depth_11 .. Depth_55`` row-major
-(row 1 = top of the image, column 1 = left), then the four UAV state features.
+The depth grid has ``rows x cols`` cells (the camera's ``grid_rows`` and ``grid_cols``,
+:class:`xuav_jax.sim.depth.CameraConfig`; the paper's 5 x 5 by default), and
+:class:`FeatureLayout` derives everything that follows from it: the feature count
+(``rows * cols + 4``: 29 for 5 x 5), the names and the indices.  Order (paper III-A): the
+depth features ``Depth_11 .. Depth_55`` row-major (row 1 = top of the image, column 1 =
+left; ``Depth_<r>_<c>`` when the grid has more than 9 rows or columns, so no name can be
+read two ways), then the four UAV state features.
 
 Depth feature (value in [0, 1]): ``f = (DEPTH_RANGE - depth) / DEPTH_RANGE`` for the
 closest planar depth ``depth`` (metres, along the optical axis) in the cell, and
 ``f = 0`` when nothing lies within ``DEPTH_RANGE`` (vacant).  Larger means closer,
 and ``depth = DEPTH_RANGE * (1 - f)`` maps a non-zero feature back to metres exactly.
 
-State features (paper III-A symbols):
+State features (paper III-A symbols), the last four of every layout:
   * ``2D Distance``  d_txy / GOAL_DISTANCE       (1.0 at the start, 0 at the goal)
   * ``Relative Yaw`` theta_t / pi, in [-1, 1]; positive = the goal lies to the right,
                      i.e. a positive (right, clockwise) yaw rate reduces it
@@ -18,40 +23,108 @@ State features (paper III-A symbols):
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
-
-GRID_ROWS = 5
-GRID_COLS = 5
-NUM_DEPTH = GRID_ROWS * GRID_COLS
 
 DEPTH_RANGE = 20.0  # m, ZED 2 range used by the paper
 GOAL_DISTANCE = 120.0  # m, start-to-goal distance (paper V-A)
 V_MAX = 8.0  # m/s, DJI Matrice 300 planar speed limit
 OMEGA_MAX = math.radians(80.0)  # rad/s, paper III-B (omega_max = 80 deg/s)
 
-DEPTH_FEATURES = tuple(
-    f"Depth_{r}{c}" for r in range(1, GRID_ROWS + 1) for c in range(1, GRID_COLS + 1)
-)
 STATE_FEATURES = ("2D Distance", "Relative Yaw", "Velocity", "Yaw Rate")
-FEATURE_NAMES = DEPTH_FEATURES + STATE_FEATURES
-NUM_FEATURES = len(FEATURE_NAMES)  # 29
-
-IDX_DISTANCE = NUM_DEPTH + 0
-IDX_RELATIVE_YAW = NUM_DEPTH + 1
-IDX_VELOCITY = NUM_DEPTH + 2
-IDX_YAW_RATE = NUM_DEPTH + 3
+DISTANCE, RELATIVE_YAW, VELOCITY, YAW_RATE = -4, -3, -2, -1
+"""indices of the state features counted from the end: the same in every layout"""
 
 ACTION_NAMES = ("Velocity", "Yaw Rate")
 NUM_ACTIONS = 2
 
-assert NUM_FEATURES == 29
+
+@dataclasses.dataclass(frozen=True)
+class FeatureLayout:
+    """The observation of a ``rows x cols`` depth grid: names, counts and indices.
+
+    ``CameraConfig.layout`` gives the env's; every consumer of an observation (policy card,
+    explanations, report, export) takes it from there rather than assuming 5 x 5.
+    """
+
+    rows: int = 5
+    cols: int = 5
+
+    @property
+    def num_depth(self) -> int:
+        """depth features: ``rows * cols``"""
+        return self.rows * self.cols
+
+    @property
+    def num_features(self) -> int:
+        """observation size: the depth cells and the four state features"""
+        return self.num_depth + len(STATE_FEATURES)
+
+    @functools.cached_property
+    def depth_names(self) -> tuple[str, ...]:
+        """``Depth_<r><c>`` row-major (``Depth_<r>_<c>`` beyond 9 rows or columns)."""
+        sep = "" if max(self.rows, self.cols) <= 9 else "_"
+        return tuple(f"Depth_{r}{sep}{c}" for r in range(1, self.rows + 1) for c in range(1, self.cols + 1))
+
+    @functools.cached_property
+    def names(self) -> tuple[str, ...]:
+        """All feature names in observation order."""
+        return self.depth_names + STATE_FEATURES
+
+    @property
+    def distance(self) -> int:
+        return self.num_depth + 0
+
+    @property
+    def relative_yaw(self) -> int:
+        return self.num_depth + 1
+
+    @property
+    def velocity(self) -> int:
+        return self.num_depth + 2
+
+    @property
+    def yaw_rate(self) -> int:
+        return self.num_depth + 3
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.rows, self.cols
+
+    def __str__(self) -> str:
+        return f"{self.rows}x{self.cols}"
+
+    def is_depth(self, index: int) -> bool:
+        """Whether feature ``index`` is a depth cell."""
+        return 0 <= index < self.num_depth
+
+    def depth_cell(self, index: int) -> tuple[int, int]:
+        """1-based (row, col) of depth feature ``index`` (0 .. num_depth - 1)."""
+        if not self.is_depth(index):
+            raise ValueError(f"{index} is not a depth feature index (0..{self.num_depth - 1})")
+        return index // self.cols + 1, index % self.cols + 1
+
+
+DEFAULT_LAYOUT = FeatureLayout()
+"""the paper's 5 x 5 grid (``CameraConfig()``'s)"""
+
+# The default layout's values, for code and tests about the shipped 5 x 5 policy only; code that
+# reads an observation takes its layout from the camera config (``cfg.camera.layout``).
+GRID_ROWS, GRID_COLS = DEFAULT_LAYOUT.shape
+NUM_DEPTH = DEFAULT_LAYOUT.num_depth
+DEPTH_FEATURES = DEFAULT_LAYOUT.depth_names
+FEATURE_NAMES = DEFAULT_LAYOUT.names
+NUM_FEATURES = DEFAULT_LAYOUT.num_features  # 29
+IDX_DISTANCE = DEFAULT_LAYOUT.distance
+IDX_RELATIVE_YAW = DEFAULT_LAYOUT.relative_yaw
+IDX_VELOCITY = DEFAULT_LAYOUT.velocity
+IDX_YAW_RATE = DEFAULT_LAYOUT.yaw_rate
 
 
 def depth_cell(index: int) -> tuple[int, int]:
-    """1-based (row, col) of depth feature ``index`` (0..24)."""
-    if not 0 <= index < NUM_DEPTH:
-        raise ValueError(f"{index} is not a depth feature index (0..{NUM_DEPTH - 1})")
-    return index // GRID_COLS + 1, index % GRID_COLS + 1
+    """1-based (row, col) of depth feature ``index`` of the default 5 x 5 layout."""
+    return DEFAULT_LAYOUT.depth_cell(index)
 
 
 def feature_to_depth(value):

@@ -51,11 +51,11 @@ def run_episodes(env, policy: Callable, num_episodes: int, seed: int = 0, *, key
                  keys: jax.Array | None = None, params=None, record: bool = False, chunk: int = 50, progress=None, devices: int | None = 1) -> dict:
     """Run ``num_episodes`` episodes in parallel (one per env) until each has ended once.
 
-    ``policy(obs (N, 29)) -> actions (N, 2)``, or ``policy(params, obs)`` when ``params`` is
+    ``policy(obs (N, F)) -> actions (N, 2)`` (F = ``env.observation_size``), or ``policy(params, obs)`` when ``params`` is
     given (so new parameters do not recompile).  Episode ``k`` uses the reset key
     ``split(key or PRNGKey(seed), num_episodes)[k]`` (or ``keys[k]``, one key per episode).  Returns per-episode ``outcome`` (index
     into :data:`xuav_jax.sim.env.OUTCOMES`), ``length``, ``return``, ``goal`` (N, 2) and, with
-    ``record``, per-step ``obs`` (T, N, 29), ``action`` (T, N, 2), ``xy`` (T + 1, N, 2) and
+    ``record``, per-step ``obs`` (T, N, F), ``action`` (T, N, 2), ``xy`` (T + 1, N, 2) and
     ``yaw`` (T + 1, N); steps after an episode's end are padding (see ``length``).
     ``devices``: split the episodes over this many local devices (``None``: all); a count that
     does not divide ``num_episodes`` gets padding episodes that start finished and are dropped.

@@ -80,14 +80,14 @@ class StartTables:
     goal_bearings: jax.Array  # (T, G) radians, padded with each row's last real entry
     goal_counts: jax.Array  # (T,) real entries per row
     headings: jax.Array  # (H,) centre-start headings, radians
-    centre_depth: jax.Array  # (T, H, 25) depth features at the centre for each heading
+    centre_depth: jax.Array  # (T, H, cells) depth features at the centre for each heading
     random_xy: jax.Array  # (T, N, 2) random starts (N = 0 when unused)
     random_yaw: jax.Array  # (T, N)
-    random_depth: jax.Array  # (T, N, 25)
+    random_depth: jax.Array  # (T, N, cells)
     near_xy: jax.Array  # (T, N, 2) near-goal starts (N = 0 when unused)
     near_goal: jax.Array  # (T, N, 2) their goals
     near_yaw: jax.Array  # (T, N)
-    near_depth: jax.Array  # (T, N, 25)
+    near_depth: jax.Array  # (T, N, cells)
 
 
 def clearance_fn(tables: depth.SceneTables):
@@ -113,9 +113,9 @@ def goal_bearings(tables: depth.SceneTables, centres: np.ndarray, goal_distance:
 
 
 def _grids(tables, cam, xy: jax.Array, yaw: jax.Array) -> jax.Array:
-    """Depth features (T, N, 25) at poses (T, N, 2) / (T, N), in chunks of 64."""
+    """Depth features (T, N, cells) at poses (T, N, 2) / (T, N), in chunks of 64."""
     if xy.shape[1] == 0:
-        return jnp.zeros(xy.shape[:2] + (25,), jnp.float32)
+        return jnp.zeros(xy.shape[:2] + (cam.layout.num_depth,), jnp.float32)
     at = jax.jit(lambda p, y: jax.lax.map(lambda a: depth.grid_features(tables, a[0], a[1], cam)[0], (p, y), batch_size=64))
     return jnp.stack([at(p, y) for p, y in zip(xy, yaw)])
 

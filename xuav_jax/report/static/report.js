@@ -346,6 +346,7 @@
   // ------------------------------------------------------------------ the open episode
   const state = { k: -1, s: 0, timer: null };
   const gridCells = [];
+  $("grid-size").textContent = `${C.grid_rows}x${C.grid_cols}`;
   for (let r = 0; r < C.grid_rows; r++) {
     const tr = $("grid").insertRow();
     for (let c = 0; c < C.grid_cols; c++) gridCells.push(tr.insertCell());
@@ -449,7 +450,7 @@
     const ctx = depthCanvas.getContext("2d"), cw = depthCanvas.width, ch = depthCanvas.height;
     ctx.imageSmoothingEnabled = false;
     ctx.drawImage(small, 0, 0, cw, ch);
-    // the 5x5 grid (visual.py draws it into the pixels; here thin lines at the display size)
+    // the depth grid (visual.py draws it into the pixels; here thin lines at the display size)
     ctx.strokeStyle = "#000"; ctx.lineWidth = 1; ctx.setLineDash([5, 3]); ctx.beginPath();
     for (let k = 1; k < C.grid_cols; k++) { const x = Math.round(k * cw / C.grid_cols) + 0.5; ctx.moveTo(x, 0); ctx.lineTo(x, ch); }
     for (let k = 1; k < C.grid_rows; k++) { const y = Math.round(k * ch / C.grid_rows) + 0.5; ctx.moveTo(0, y); ctx.lineTo(cw, y); }

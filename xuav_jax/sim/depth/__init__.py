@@ -1,4 +1,4 @@
-"""The depth camera: the 5x5 closest-depth grid, exact per cell or from culled MJX ray casting.
+"""The depth camera: the closest-depth grid (``grid_rows x grid_cols``, the paper's 5x5), exact per cell or from culled MJX ray casting.
 
 Camera (paper III-A, ZED 2): field of view 110 deg (horizontal) x 70 deg (vertical), range
 20 m, looking along the UAV's heading, level (the UAV flies at constant altitude with no
@@ -35,7 +35,7 @@ whichever is chosen):
   point, a box edge's crossing), or two (an edge ray's entry into the primitive)
   (:func:`_sphere_candidates`, :func:`_capsule_candidates`, :func:`_box_candidates`).  Every
   candidate is a feasible point, so the minimum over them is exact.  The function takes any
-  cell edges: the 5x5 grid, and the explanation's finer image (each pixel a cell), whose
+  cell edges: the depth grid, and the explanation's finer image (each pixel a cell), whose
   cell minimum is then the feature.  A thin cross-arm or pole between two rays is seen.
 * ``rays``: the minimum over each cell's ``rows_per_cell x
   cols_per_cell`` rays, cast as below;

@@ -1,4 +1,4 @@
-"""The one camera object: the 25 depth features of a pose by the configured method (``exact``,
+"""The one camera object: the depth features (one per grid cell) of a pose by the configured method (``exact``,
 ``rays`` or ``rays_bruteforce``), with or without depth noise, and the grid encoding every method
 shares."""
 
@@ -9,7 +9,6 @@ import math
 import jax
 import jax.numpy as jnp
 
-from xuav_jax.sim import features
 from xuav_jax.sim.depth.exact import exact_depth_image
 from xuav_jax.sim.depth.geometry import CameraConfig
 from xuav_jax.sim.depth.rays import BruteForce, cast, planar_depth
@@ -17,14 +16,15 @@ from xuav_jax.sim.depth.tables import SceneTables
 
 
 def depth_grid(depth_image: jax.Array, cfg: CameraConfig) -> jax.Array:
-    """The 25 depth features (paper III-A) from a planar depth image (rows, cols).
+    """The ``grid_rows * grid_cols`` depth features (paper III-A: 25) from a planar depth image (rows, cols).
 
-    Closest depth per cell of the 5x5 grid, encoded as ``(range - depth) / range`` (0 =
+    Closest depth per cell of the camera's grid, encoded as ``(range - depth) / range`` (0 =
     vacant), row-major with row 1 at the top; see :mod:`xuav_jax.sim.features`.  Any image whose
     shape the grid divides works (rays, or the exact camera's pixels).
     """
     rows, cols = depth_image.shape
-    cells = depth_image.reshape(features.GRID_ROWS, rows // features.GRID_ROWS, features.GRID_COLS, cols // features.GRID_COLS)
+    gr, gc = cfg.grid_rows, cfg.grid_cols
+    cells = depth_image.reshape(gr, rows // gr, gc, cols // gc)
     return encode_depth(cells.min(axis=(1, 3)).reshape(-1), cfg)
 
 
@@ -34,17 +34,17 @@ def encode_depth(closest: jax.Array, cfg: CameraConfig) -> jax.Array:
 
 
 def grid_features(tables: SceneTables, xy: jax.Array, yaw: jax.Array, cfg: CameraConfig):
-    """The 25 depth features at a pose (25,) and the culling overflow flag: the env's one call.
+    """The depth features at a pose (grid_rows * grid_cols,) and the culling overflow flag: the env's one call.
 
-    ``cfg.method`` 'exact': :func:`exact_depth_image` on the 5x5 grid (split into
-    ``lcm(5, col_groups)`` columns when the strips are finer than the grid); 'rays': the
+    ``cfg.method`` 'exact': :func:`exact_depth_image` on the grid (split into
+    ``lcm(grid_cols, col_groups)`` columns when the strips are finer than the grid); 'rays': the
     minimum over the ray camera's rays in each cell (:func:`cast`, :func:`depth_grid`).
     """
     if cfg.method == "rays":
         dist, overflow = cast(tables, xy, yaw, cfg)
         return depth_grid(planar_depth(tables, dist, cfg), cfg), overflow
-    cols = math.lcm(features.GRID_COLS, cfg.col_groups)
-    image, overflow = exact_depth_image(tables, xy, yaw, cfg, features.GRID_ROWS, cols)
+    cols = math.lcm(cfg.grid_cols, cfg.col_groups)
+    image, overflow = exact_depth_image(tables, xy, yaw, cfg, cfg.grid_rows, cols)
     return depth_grid(image, cfg), overflow
 
 
@@ -54,7 +54,7 @@ class Camera:
     of ``cfg.rows x cfg.cols`` pixels whichever method made it.
 
     * ``exact``: the closest obstacle point of each cell (:func:`exact_depth_image`); without
-      noise the 5x5 grid directly, with noise the exact depth of each pixel;
+      noise the grid directly, with noise the exact depth of each pixel;
     * ``rays``: culled ray casting of the ``rows x cols`` rays (:func:`cast`);
     * ``rays_bruteforce``: ``mjx.ray`` along the same rays against every geom (the benchmark
       baseline, :class:`BruteForce`; its overflow flag is always False).
@@ -81,7 +81,7 @@ class Camera:
         return planar_depth(self.tables, dist, cfg), overflow
 
     def features(self, xy: jax.Array, yaw: jax.Array, noise=None, key: jax.Array | None = None):
-        """The 25 depth features at a pose (25,) and the culling overflow flag; with ``noise``
+        """The depth features at a pose (grid_rows * grid_cols,) and the culling overflow flag; with ``noise``
         enabled and a ``key`` to draw it, the grid of the noisy image."""
         if noise is not None and noise.enabled and key is not None:
             from xuav_jax.sim.disturbances import noisy_image

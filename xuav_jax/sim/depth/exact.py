@@ -7,8 +7,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xuav_jax.sim import features
-from xuav_jax.sim.depth.geometry import BOX, CAPSULE, PRIMITIVE_TYPES, SPHERE, CameraConfig, camera_pose, image_edges
+from xuav_jax.sim.depth.geometry import (
+    BOX,
+    CAPSULE,
+    PRIMITIVE_TYPES,
+    SPHERE,
+    CameraConfig,
+    camera_pose,
+    check_strips,
+    image_edges,
+)
 from xuav_jax.sim.depth.rays import _MINVAL
 from xuav_jax.sim.depth.tables import PrimitiveTable, SceneTables, cell_index, cull
 
@@ -231,8 +239,9 @@ def _in_range(d: jax.Array, cfg: CameraConfig) -> jax.Array:
 
 
 def exact_depth_image(tables: SceneTables, xy: jax.Array, yaw: jax.Array, cfg: CameraConfig,
-                      rows: int = features.GRID_ROWS, cols: int = features.GRID_COLS):
-    """Exact closest planar depth per cell of a ``rows x cols`` image (rows, cols), and overflow.
+                      rows: int | None = None, cols: int | None = None):
+    """Exact closest planar depth per cell of a ``rows x cols`` image (rows, cols), and overflow
+    (by default the camera's depth grid, ``cfg.grid_rows x cfg.grid_cols``).
 
     Each cell's value is the minimum planar depth ``x`` over every obstacle point in the
     cell's view volume (:func:`image_edges`): the infimum of what a depth camera of any
@@ -242,11 +251,13 @@ def exact_depth_image(tables: SceneTables, xy: jax.Array, yaw: jax.Array, cfg: C
     of them, which must divide ``cols``) over the geoms that :func:`cull` keeps; for each geom
     the minimum over (primitive ∩ cell) is found among the candidate points of its type
     (:func:`_box_candidates`, :func:`_capsule_candidates`, :func:`_sphere_candidates`), all of
-    them feasible points, one of them the minimiser.  The same function serves the 5x5 grid
+    them feasible points, one of them the minimiser.  The same function serves the depth grid
     and the explanation's finer image (every pixel a small cell), so a cell's minimum over
     its pixels is its feature.
     """
+    rows, cols = cfg.grid_rows if rows is None else rows, cfg.grid_cols if cols is None else cols
     u_edges, w_edges = image_edges(cfg, rows, cols)
+    check_strips(cfg, cols)
     g = cfg.col_groups
     per = cols // g
     u_strips = jnp.asarray(np.stack([u_edges[i * per:(i + 1) * per + 1] for i in range(g)]), jnp.float32)

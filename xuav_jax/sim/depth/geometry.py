@@ -25,6 +25,11 @@ _MJ_TYPE = {
 }
 
 
+SENSOR_PIXELS = (1242, 2208)
+"""rows and columns of the ZED 2's largest depth image: a grid, and the camera's image of
+``rows_per_cell x cols_per_cell`` pixels per cell, must fit it"""
+
+
 @dataclasses.dataclass(frozen=True)
 class CameraConfig:
     """Depth camera settings."""
@@ -35,10 +40,14 @@ class CameraConfig:
     """vertical field of view (ZED 2), degrees"""
     depth_range: float = features.DEPTH_RANGE
     """maximum planar depth in metres; beyond it a cell is vacant (feature 0)"""
+    grid_rows: int = 5
+    """rows of the depth grid (the paper's 5): the observation has grid_rows * grid_cols depth features"""
+    grid_cols: int = 5
+    """columns of the depth grid (the paper's 5)"""
     cols_per_cell: int = 12
-    """image columns per grid column (5 grid columns): the rays of the ray cameras, the pixels depth noise perturbs, the explanation's image"""
+    """image columns per grid column: the rays of the ray cameras, the pixels depth noise perturbs, the explanation's image"""
     rows_per_cell: int = 3
-    """image rows per grid row (5 grid rows): the rays of the ray cameras, the pixels depth noise perturbs, the explanation's image"""
+    """image rows per grid row: the rays of the ray cameras, the pixels depth noise perturbs, the explanation's image"""
     forward_offset: float = 0.2
     """camera position ahead of the UAV's centre along its heading, metres"""
     grid_cell: float = 10.0
@@ -59,12 +68,19 @@ class CameraConfig:
     (the same rays by ``mjx.ray`` against every geom: the benchmark baseline)"""
 
     @property
+    def layout(self) -> features.FeatureLayout:
+        """The observation this grid gives: feature names, counts and indices."""
+        return features.FeatureLayout(self.grid_rows, self.grid_cols)
+
+    @property
     def cols(self) -> int:
-        return features.GRID_COLS * self.cols_per_cell
+        """columns of the camera's image (rays, or the pixels depth noise perturbs)"""
+        return self.grid_cols * self.cols_per_cell
 
     @property
     def rows(self) -> int:
-        return features.GRID_ROWS * self.rows_per_cell
+        """rows of the camera's image"""
+        return self.grid_rows * self.rows_per_cell
 
     @property
     def num_rays(self) -> int:
@@ -78,7 +94,19 @@ class CameraConfig:
     def check(self):
         """The settings the camera can honour (run by :func:`xuav_jax.tree.validate`)."""
         ints = all(int(getattr(self, n)) == getattr(self, n) for n in ("cols_per_cell", "rows_per_cell", "col_groups"))
+        grid = all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in (self.grid_rows, self.grid_cols))
+        image = (ints and grid and min(self.cols_per_cell, self.rows_per_cell) >= 1
+                 and self.rows <= SENSOR_PIXELS[0] and self.cols <= SENSOR_PIXELS[1])
         return [
+            (grid, f"grid_rows and grid_cols must be whole numbers >= 1 (the depth grid's rows and columns), "
+                   f"got {self.grid_rows} x {self.grid_cols}"),
+            (not grid or self.grid_rows <= SENSOR_PIXELS[0] and self.grid_cols <= SENSOR_PIXELS[1],
+             f"a {self.grid_rows} x {self.grid_cols} depth grid has more cells than the camera has pixels "
+             f"({SENSOR_PIXELS[0]} x {SENSOR_PIXELS[1]}, rows x columns)"),
+            (not grid or not ints or min(self.cols_per_cell, self.rows_per_cell) < 1 or image,
+             f"the camera's image of {self.grid_rows} x {self.grid_cols} cells of {self.rows_per_cell} x "
+             f"{self.cols_per_cell} pixels ({self.rows} x {self.cols}) is larger than its sensor "
+             f"({SENSOR_PIXELS[0]} x {SENSOR_PIXELS[1]}): lower rows_per_cell or cols_per_cell"),
             (0.0 < self.fov_h_deg < 180.0, "fov_h_deg must be in (0, 180) degrees (the cells are cones in front of the camera)"),
             (0.0 < self.fov_v_deg < 180.0, "fov_v_deg must be in (0, 180) degrees (the cells are cones in front of the camera)"),
             (self.depth_range > 0.0, "depth_range must be a positive number of metres"),
@@ -88,8 +116,9 @@ class CameraConfig:
             (self.k_margin >= 0, "k_margin must be >= 0"),
             (self.method in METHODS, f"method must be one of: {', '.join(METHODS)}"),
             (self.selection in ("first", "nearest"), "selection must be 'first' or 'nearest'"),
-            (self.method != "rays" or self.cols % max(self.col_groups, 1) == 0,
-             f"col_groups must divide the ray columns ({self.cols}) of the 'rays' camera"),
+            (not grid or self.method != "rays" or self.cols % max(self.col_groups, 1) == 0,
+             f"col_groups ({self.col_groups}) must divide the ray columns of the 'rays' camera "
+             f"({self.grid_cols} grid columns x {self.cols_per_cell} = {self.cols})"),
         ]
 
 
@@ -160,6 +189,10 @@ def _shared_planes(cfg: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
 def _check_image(cfg: CameraConfig, rows: int, cols: int) -> None:
     if int(rows) != rows or int(cols) != cols or rows < 1 or cols < 1:
         raise ValueError(f"an image needs at least one row and one column of cells, got {rows} x {cols}")
+
+
+def check_strips(cfg: CameraConfig, cols: int) -> None:
+    """``ValueError`` unless the culling strips (``col_groups``) split ``cols`` image columns evenly."""
     if cols % cfg.col_groups:
         raise ValueError(f"col_groups ({cfg.col_groups}) must divide the image columns ({cols})")
 
