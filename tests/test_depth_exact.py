@@ -180,11 +180,9 @@ def test_camera_settings_it_cannot_honour_raise(override):
     assert "\n" not in str(err.value) and str(err.value).startswith("camera.")
 
 
-def test_image_shapes_it_cannot_honour_raise(suburban_env):
+def test_image_shapes_it_cannot_honour_raise():
     with pytest.raises(ValueError, match="at least one row"):
         depth.image_edges(EXACT, 0, 5)
-    with pytest.raises(ValueError, match="col_groups"):
-        depth.exact_depth_image(suburban_env.tables, jnp.zeros(2), jnp.float32(0.0), EXACT, 5, 7)
 
 
 def test_strip_count_does_not_change_the_features(suburban_env):

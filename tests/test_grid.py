@@ -246,3 +246,26 @@ def test_an_env_of_another_grid_resets_steps_and_faces_gymnasium(env_3x7):
     assert gym.observation_space.contains(obs) and obs[lay.distance] == pytest.approx(1.0)
     obs, *_ = gym.step(np.asarray(straight_policy(jnp.asarray(obs))))
     assert obs.shape == (25,) and np.isfinite(obs).all()
+
+
+def test_the_explanations_and_the_noisy_cameras_images_split_into_the_grids_cells(env_3x7):
+    """Seven columns and five culling strips: the explanation's image (27 x 252 pixels) and the
+    camera's own (9 x 84, what depth noise perturbs) are exact per pixel (each pixel the minimum
+    of sub-columns the strips divide), so each cell's minimum over its pixels is its feature."""
+    from xuav_jax.explain.visual import Renderer
+
+    renderer = Renderer(env_3x7, VisualConfig())
+    grid, image = jax.jit(env_3x7.depth_features), jax.jit(env_3x7.camera.image)
+    occupied = 0
+    for xy, yaw in _poses(env_3x7, 2, 0):
+        feats, _ = grid(jnp.asarray(xy, jnp.float32), jnp.float32(yaw))
+        want = feature_depths(np.asarray(feats), 20.0)
+        fine = renderer(xy, yaw)
+        own = np.asarray(image(jnp.asarray(xy, jnp.float32), jnp.float32(yaw))[0])
+        assert fine.shape == (27, 252) and own.shape == (9, 84)
+        for img, (h, w) in ((fine, (9, 36)), (own, (3, 12))):
+            got = img.reshape(3, h, 7, w).min(axis=(1, 3)).reshape(-1)
+            np.testing.assert_array_equal(np.isfinite(got), np.isfinite(want))
+            np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], atol=1e-3)
+        occupied += int(np.isfinite(want).sum())
+    assert occupied >= 4

@@ -3,6 +3,8 @@ volume, from a few candidate points per primitive (see :mod:`xuav_jax.sim.depth`
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,7 +16,6 @@ from xuav_jax.sim.depth.geometry import (
     SPHERE,
     CameraConfig,
     camera_pose,
-    check_strips,
     image_edges,
 )
 from xuav_jax.sim.depth.rays import _MINVAL
@@ -248,7 +249,9 @@ def exact_depth_image(tables: SceneTables, xy: jax.Array, yaw: jax.Array, cfg: C
     resolution reports in that cell (the minimiser is visible, as every point between it and
     the camera is nearer and in the same cone).  ``inf`` where nothing lies within
     ``depth_range``, 0 when the camera is inside an obstacle.  Per strip (``cfg.col_groups``
-    of them, which must divide ``cols``) over the geoms that :func:`cull` keeps; for each geom
+    of them) over the geoms that :func:`cull` keeps (when the strips do not divide ``cols``,
+    e.g. a 7-column grid and 5 strips, each column is the minimum of its sub-columns in an image
+    of ``lcm(cols, col_groups)`` columns: the same cells, exactly); for each geom
     the minimum over (primitive ∩ cell) is found among the candidate points of its type
     (:func:`_box_candidates`, :func:`_capsule_candidates`, :func:`_sphere_candidates`), all of
     them feasible points, one of them the minimiser.  The same function serves the depth grid
@@ -257,8 +260,11 @@ def exact_depth_image(tables: SceneTables, xy: jax.Array, yaw: jax.Array, cfg: C
     """
     rows, cols = cfg.grid_rows if rows is None else rows, cfg.grid_cols if cols is None else cols
     u_edges, w_edges = image_edges(cfg, rows, cols)
-    check_strips(cfg, cols)
     g = cfg.col_groups
+    if cols % g:
+        split = math.lcm(cols, g) // cols
+        fine, overflow = exact_depth_image(tables, xy, yaw, cfg, rows, cols * split)
+        return fine.reshape(rows, cols, split).min(axis=2), overflow
     per = cols // g
     u_strips = jnp.asarray(np.stack([u_edges[i * per:(i + 1) * per + 1] for i in range(g)]), jnp.float32)
     w = jnp.asarray(w_edges, jnp.float32)

@@ -191,12 +191,6 @@ def _check_image(cfg: CameraConfig, rows: int, cols: int) -> None:
         raise ValueError(f"an image needs at least one row and one column of cells, got {rows} x {cols}")
 
 
-def check_strips(cfg: CameraConfig, cols: int) -> None:
-    """``ValueError`` unless the culling strips (``col_groups``) split ``cols`` image columns evenly."""
-    if cols % cfg.col_groups:
-        raise ValueError(f"col_groups ({cfg.col_groups}) must divide the image columns ({cols})")
-
-
 def image_edges(cfg: CameraConfig, rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
     """Cell edges of a ``rows x cols`` image in projective image coordinates (float64).
 
