@@ -269,3 +269,16 @@ def test_the_explanations_and_the_noisy_cameras_images_split_into_the_grids_cell
             np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], atol=1e-3)
         occupied += int(np.isfinite(want).sum())
     assert occupied >= 4
+
+
+@pytest.mark.parametrize("rows, cols", GRIDS, ids=IDS)
+def test_a_depth_image_becomes_the_grids_features(rows, cols):
+    """deploy.DepthGrid: a pinhole depth image -> one feature per cell of the camera's grid."""
+    from xuav_jax.deploy import DepthGrid, Intrinsics
+
+    grid = DepthGrid(Intrinsics.from_fov(640, 360), _camera(rows, cols))
+    image = np.full((360, 640), np.inf, np.float32)
+    image[-1, -1] = 8.0  # the bottom-right pixel: the last cell
+    f = grid(image)
+    assert f.shape == (rows * cols,)
+    assert f[-1] == pytest.approx(0.6) and not f[:-1].any()
