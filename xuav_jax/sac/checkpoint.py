@@ -190,7 +190,9 @@ def policy_grid(card: dict) -> FeatureLayout:
     default = FeatureLayout()
     rows = card.get("grid_rows", camera.get("grid_rows", default.rows))
     cols = card.get("grid_cols", camera.get("grid_cols", default.cols))
-    return FeatureLayout(int(rows), int(cols))
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in (rows, cols)):
+        raise CheckpointError(f"a policy card records a depth grid of {rows!r} x {cols!r}, not two whole numbers >= 1")
+    return FeatureLayout(rows, cols)
 
 
 def check_grid(source: str, card: dict, layout: FeatureLayout) -> None:
@@ -213,6 +215,8 @@ def export_policy(path, policy_params: dict, config, obs_size: int, action_size:
     msgpack_path, card_path = _policy_paths(path)
     camera = getattr(getattr(config, "env", None), "camera", None)
     layout = camera.layout if camera is not None else None
+    if layout is not None and layout.num_features != int(obs_size):
+        layout = None  # not the navigation env's observation (the toy env's): no grid to record
     grid = {} if layout is None else {"grid_rows": layout.rows, "grid_cols": layout.cols}
     params = jax.device_get(policy_params)
     content = {
