@@ -5,6 +5,7 @@ the committed scene by our evaluator; at a toy size (``--smoke``, a short env, a
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -39,6 +40,7 @@ def test_brax_vs_ours_runs_each_learner_for_the_budget(tmp_path, capsys):
         if name != "ours":  # the budget, not the step count, stopped Brax; it trained before it stopped
             assert r["stopped_by"] == "budget" and len(curve) >= 2 and curve[-1]["env_steps"] > 0
             assert all(0.0 <= p["committed_success_rate"] <= 1.0 for p in curve)
+            assert all(math.isfinite(p["mean_return"]) for p in curve), "Brax's evaluation return (finite parameters)"
     assert set(result["did_not_learn"]) <= set(brax_vs_ours.LEARNERS)
     assert out.with_suffix(".png").stat().st_size > 1000
     assert "did not learn" in capsys.readouterr().out
