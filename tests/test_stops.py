@@ -22,15 +22,23 @@ TOY = ["--env", "toy", "--train.num_envs", "8", "--train.iterations_per_call", "
        "--train.eval_during_episodes", "4", "--train.eval_episodes", "4"]
 
 
+@pytest.fixture(scope="module")
+def own_cache(tmp_path_factory):
+    """A compilation cache of these runs only: the second reuses what the first compiled before
+    its checkpoint, and neither can find the first training call (each is stopped compiling it)."""
+    return str(tmp_path_factory.mktemp("stops-cache"))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_during_the_first_compilation_stops_at_once(tmp_path, sig):
+def test_a_signal_during_the_first_compilation_stops_at_once(tmp_path, sig, own_cache):
     """The run folder has started (its step-0 checkpoint is written) and the first training call
     is compiling (tens of seconds for a scene): the signal ends the program within two seconds,
     in one line, with 128 + the signal's number, and the folder it made (and runs/) is gone."""
     name = "compiling"
     ckpt = tmp_path / "runs" / name / "checkpoint.msgpack"
-    env = dict(os.environ, JAX_ENABLE_COMPILATION_CACHE="false", PYTHONPATH=str(REPO))  # a real compilation
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=own_cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+               PYTHONPATH=str(REPO))  # a real compilation of the first call: no other run's cache
     proc = subprocess.Popen(
         [sys.executable, "-m", "xuav_jax.train", "--scene", "suburban", "--name", name, "--train.num_envs", "4",
          "--train.iterations_per_call", "2", "--train.replay_capacity", "2000", "--sac.batch_size", "32",
