@@ -59,8 +59,9 @@ def test_jit_vmap_compiles_once_and_signs(vmapped, suburban_env):
 
 def test_velocity_response_is_realistic(vmapped):
     reset, step = vmapped
-    s = reset(jax.random.split(jax.random.PRNGKey(2), 4))
-    act = jnp.tile(jnp.array([[1.0, 0.0]], jnp.float32), (4, 1))
+    n = 8  # the shape test_jit_vmap_compiles_once_and_signs compiled: no second compilation
+    s = reset(jax.random.split(jax.random.PRNGKey(2), n))
+    act = jnp.tile(jnp.array([[1.0, 0.0]], jnp.float32), (n, 1))
     speeds = []
     for _ in range(40):  # 4 s at full command
         s = step(s, act)
