@@ -83,6 +83,19 @@ _GPU = tree.replace(_RECIPE, {
 1,024 envs, 8 updates of batch 4,096 per iteration (the shape that reached 95% in 50 s on one
 H100 before, docs/results.md), a 1M-row replay and 6M env steps, evaluated every 750k."""
 
+_WIND = {
+    "env.calm_share": 0.5,
+    "env.wind.mean_speed": 4.0,
+    "env.wind.speed_spread": 4.0,
+    "env.wind.gust_intensity": 1.2,
+    "env.depth_noise.range_noise": 0.0033,
+    "env.depth_noise.dropout": 0.02,
+}
+"""Training for wind (issue 25): half the episodes in calm air with a noiseless camera, the other
+half in a mean wind drawn from 0-8 m/s towards a random direction with gusts of 1.2 m/s (the
+robustness sweep's gusts at 6 m/s) and ZED 2-like depth noise; the validation flights that pick
+the policy fly the same mixture.  Fixed before any of its numbers were seen."""
+
 PRESETS: dict[str, Config] = {
     # 2 CPU cores: the updates set the pace (about 1,000 env-steps/s); the step budget, not
     # the wall clock (a safety cap), ends the run, so a seed gives the same policy on every
@@ -90,6 +103,9 @@ PRESETS: dict[str, Config] = {
     "cpu": _RECIPE,
     # One GPU: thousands of envs, large batches.  Several seeds at once: python -m xuav_jax.release seeds.
     "gpu": _GPU,
+    # The same recipes trained for wind and depth noise, keeping calm air (_WIND).
+    "cpu-wind": tree.replace(_RECIPE, _WIND),
+    "gpu-wind": tree.replace(_GPU, _WIND),
 }
 
 

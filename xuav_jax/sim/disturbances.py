@@ -94,24 +94,27 @@ class DepthNoiseConfig:
         ]
 
 
-def wind_reset(key: jax.Array, cfg: WindConfig) -> dict:
-    """An episode's wind state: ``mean`` (2,) m/s and ``gust`` (2,) m/s (drawn from the stationary law)."""
+def wind_reset(key: jax.Array, cfg: WindConfig, scale: jax.Array | None = None) -> dict:
+    """An episode's wind state: ``mean`` (2,) m/s, ``gust`` (2,) m/s (drawn from the stationary law)
+    and ``scale`` (1 = this wind, 0 = calm air for the whole episode: ``EnvConfig.calm_share``)."""
+    scale = jnp.ones((), jnp.float32) if scale is None else jnp.asarray(scale, jnp.float32)
     k_speed, k_dir, k_gust = jax.random.split(key, 3)
-    speed = jnp.maximum(cfg.mean_speed + cfg.speed_spread * jax.random.uniform(k_speed, (), jnp.float32, -1.0, 1.0), 0.0)
+    speed = scale * jnp.maximum(cfg.mean_speed + cfg.speed_spread * jax.random.uniform(k_speed, (), jnp.float32, -1.0, 1.0), 0.0)
     if cfg.direction_deg is None:
         angle = jax.random.uniform(k_dir, (), jnp.float32, -jnp.pi, jnp.pi)
     else:
         angle = jnp.asarray(math.radians(cfg.direction_deg), jnp.float32)
     mean = speed * jnp.stack([jnp.cos(angle), jnp.sin(angle)])
-    gust = cfg.gust_intensity * jax.random.normal(k_gust, (2,), jnp.float32)
-    return {"mean": mean.astype(jnp.float32), "gust": gust}
+    gust = scale * (cfg.gust_intensity * jax.random.normal(k_gust, (2,), jnp.float32))
+    return {"mean": mean.astype(jnp.float32), "gust": gust, "scale": scale}
 
 
 def wind_step(key: jax.Array, state: dict, cfg: WindConfig, dt: float) -> dict:
-    """One control step of the gust process (the mean stays)."""
+    """One control step of the gust process (the mean and the scale stay)."""
     a = dt / cfg.gust_time_constant
-    gust = state["gust"] * (1.0 - a) + cfg.gust_intensity * math.sqrt(2.0 * a) * jax.random.normal(key, (2,), jnp.float32)
-    return {"mean": state["mean"], "gust": gust.astype(jnp.float32)}
+    draw = cfg.gust_intensity * math.sqrt(2.0 * a) * jax.random.normal(key, (2,), jnp.float32)
+    gust = state["gust"] * (1.0 - a) + state["scale"] * draw
+    return {"mean": state["mean"], "gust": gust.astype(jnp.float32), "scale": state["scale"]}
 
 
 def wind_velocity(state: dict) -> jax.Array:
@@ -125,14 +128,21 @@ def drag_force(wind: jax.Array, velocity: jax.Array, cfg: WindConfig) -> jax.Arr
     return (0.5 * cfg.air_density * cfg.drag_area * jnp.linalg.norm(rel) * rel).astype(jnp.float32)
 
 
-def noisy_image(key: jax.Array, image: jax.Array, cfg: DepthNoiseConfig, depth_range: float) -> jax.Array:
+def noisy_image(key: jax.Array, image: jax.Array, cfg: DepthNoiseConfig, depth_range: float,
+                strength: jax.Array | None = None) -> jax.Array:
     """``image`` (H, W) of exact pixel depths (inf = nothing within range) with range noise,
-    dropout and the range clamp: inf where a pixel reads no depth."""
+    dropout and the range clamp: inf where a pixel reads no depth.  ``strength`` 0 (a calm,
+    noiseless episode of ``EnvConfig.calm_share``) leaves the image as it is; None or 1 applies ``cfg``."""
     k_noise, k_drop = jax.random.split(key)
     finite = jnp.isfinite(image)
     d = jnp.where(finite, image, 0.0)
-    d = d + cfg.range_noise * d * d * jax.random.normal(k_noise, image.shape, jnp.float32)
-    keep = finite & (d > 0.0) & (d <= min(cfg.max_range, depth_range))
+    k = cfg.range_noise if strength is None else strength * cfg.range_noise
+    d = d + k * d * d * jax.random.normal(k_noise, image.shape, jnp.float32)
+    limit = min(cfg.max_range, depth_range)
+    if strength is not None:
+        limit = jnp.where(strength > 0, limit, depth_range)
+    keep = finite & (d > 0.0) & (d <= limit)
     if cfg.dropout > 0.0:
-        keep &= jax.random.uniform(k_drop, image.shape) >= cfg.dropout
+        p = cfg.dropout if strength is None else strength * cfg.dropout
+        keep &= jax.random.uniform(k_drop, image.shape) >= p
     return jnp.where(keep, d, jnp.inf)

@@ -84,6 +84,9 @@ class EnvConfig:
     """wind and gusts on the UAV (calm by default)"""
     depth_noise: disturbances.DepthNoiseConfig = disturbances.DepthNoiseConfig()
     """noise of the depth camera's pixels (none by default)"""
+    calm_share: float = 0.0
+    """share of episodes flown in calm air with a noiseless camera, the others under ``wind`` and
+    ``depth_noise`` (drawn per episode; 0 = every episode under them): training for wind that keeps calm air"""
 
     def check(self):
         return [
@@ -95,7 +98,13 @@ class EnvConfig:
             (0.0 < self.goal_distance < WORKSPACE_HALF, f"goal_distance must be in (0, {WORKSPACE_HALF}) metres"),
             (self.substeps >= 1, "substeps must be >= 1"),
             (self.heading_table >= 1 and self.goal_table >= 1, "heading_table and goal_table must be >= 1"),
+            (0.0 <= self.calm_share < 1.0, "calm_share must be in [0, 1)"),
         ]
+
+    @property
+    def mixes_calm(self) -> bool:
+        """Whether episodes are drawn calm or disturbed (``calm_share`` > 0 with wind or noise on)."""
+        return self.calm_share > 0.0 and (self.wind.enabled or self.depth_noise.enabled)
 
 
 def wrap_angle(a):
@@ -137,7 +146,7 @@ class NavEnv(Env):
         env.config = dataclasses.replace(self.config, starts=dataclasses.replace(s, random_start_prob=0.0, near_goal_start_prob=0.0))
         return env
 
-    RUNTIME_FIELDS = ("wind", "depth_noise", "reward", "max_steps")
+    RUNTIME_FIELDS = ("wind", "depth_noise", "calm_share", "reward", "max_steps")
     """config fields no table depends on: :meth:`with_config` swaps them without a rebuild"""
 
     def with_config(self, config: EnvConfig) -> "NavEnv":
@@ -171,11 +180,11 @@ class NavEnv(Env):
         return self.config.substeps * dynamics.TIMESTEP
 
     # ------------------------------------------------------------------ pieces
-    def depth_features(self, xy: jax.Array, yaw: jax.Array, key: jax.Array | None = None):
+    def depth_features(self, xy: jax.Array, yaw: jax.Array, key: jax.Array | None = None, strength=None):
         """(25,) depth features at a pose, and the culling overflow flag, from the env's
         :class:`~xuav_jax.sim.depth.Camera`; with depth noise (``key`` draws it), the grid of its
-        noisy image (:mod:`xuav_jax.sim.disturbances`)."""
-        return self.camera.features(xy, yaw, self.config.depth_noise, key)
+        noisy image (:mod:`xuav_jax.sim.disturbances`; ``strength`` 0 = noiseless)."""
+        return self.camera.features(xy, yaw, self.config.depth_noise, key, strength)
 
     def observation(self, depth_feats, xy, yaw, qvel, goal) -> jax.Array:
         """The 29 features in :data:`xuav_jax.sim.features.FEATURE_NAMES` order."""
@@ -216,12 +225,15 @@ class NavEnv(Env):
             pose = (xy, yaw, depth0, goal, jnp.where(use, jnp.linalg.norm(goal - xy), pose[4]).astype(jnp.float32))
         xy, yaw, depth0, goal, d0 = pose
         extra = {}
+        if self.config.mixes_calm:  # static: 1 = this episode flies in the wind and noise, 0 = calm and noiseless
+            rng, k_calm = jax.random.split(rng)
+            extra["disturbed"] = (jax.random.uniform(k_calm) >= self.config.calm_share).astype(jnp.float32)
         if self.config.wind.enabled:  # static: calm air keeps the key stream and the state
             rng, k_wind = jax.random.split(rng)
-            extra["wind"] = disturbances.wind_reset(k_wind, self.config.wind)
+            extra["wind"] = disturbances.wind_reset(k_wind, self.config.wind, extra.get("disturbed"))
         if self.config.depth_noise.enabled:
             rng, k_noise = jax.random.split(rng)
-            depth0 = self.depth_features(xy, yaw, k_noise)[0]
+            depth0 = self.depth_features(xy, yaw, k_noise, extra.get("disturbed"))[0]
         data = self._data0.replace(qpos=jnp.concatenate([xy, yaw[None]]).astype(jnp.float32),
                                    qvel=jnp.zeros(3, jnp.float32), ctrl=jnp.zeros(3, jnp.float32))
         obs = self.observation(depth0, xy, yaw, data.qvel, goal)
@@ -292,7 +304,7 @@ class NavEnv(Env):
         goal = state.info["goal"]
 
         d_obs = depth.nearest_obstacle(self.tables, jnp.concatenate([xy, jnp.asarray([FLIGHT_ALTITUDE], jnp.float32)]))
-        depth_feats, overflow = self.depth_features(xy, yaw, k_noise)
+        depth_feats, overflow = self.depth_features(xy, yaw, k_noise, state.info.get("disturbed"))
         obs = self.observation(depth_feats, xy, yaw, data.qvel, goal)
 
         d_now = jnp.linalg.norm(goal - xy)

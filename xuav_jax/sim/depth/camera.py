@@ -80,14 +80,16 @@ class Camera:
             dist, overflow = self._bruteforce.distances(self.tables.dirs, xy, yaw, cfg), jnp.zeros((), jnp.bool_)
         return planar_depth(self.tables, dist, cfg), overflow
 
-    def features(self, xy: jax.Array, yaw: jax.Array, noise=None, key: jax.Array | None = None):
+    def features(self, xy: jax.Array, yaw: jax.Array, noise=None, key: jax.Array | None = None,
+                 strength: jax.Array | None = None):
         """The 25 depth features at a pose (25,) and the culling overflow flag; with ``noise``
-        enabled and a ``key`` to draw it, the grid of the noisy image."""
+        enabled and a ``key`` to draw it, the grid of the noisy image (``strength`` scales the
+        noise: :func:`xuav_jax.sim.disturbances.noisy_image`)."""
         if noise is not None and noise.enabled and key is not None:
             from xuav_jax.sim.disturbances import noisy_image
 
             image, overflow = self.image(xy, yaw)
-            return depth_grid(noisy_image(key, image, noise, self.cfg.depth_range), self.cfg), overflow
+            return depth_grid(noisy_image(key, image, noise, self.cfg.depth_range, strength), self.cfg), overflow
         if self.cfg.method == "exact":
             return grid_features(self.tables, xy, yaw, self.cfg)
         image, overflow = self.image(xy, yaw)
