@@ -134,7 +134,8 @@ def bench(args, grid) -> dict:
 def trust(args, grid, folder: Path) -> list[dict]:
     out = []
     for seed in args.trust_seeds or args.seeds:
-        policy = folder / "runs" / f"grid-{name(grid)}" / f"seed-{seed}" / "policy.msgpack"
+        run = folder / "runs" / f"grid-{name(grid)}"
+        policy = run / (f"seed-{seed}/policy.msgpack" if len(args.seeds) > 1 else "policy.msgpack")  # one seed: no seed folders
         d = folder / "trust" / name(grid) / f"seed-{seed}"
         recordings = []
         for scene in ("suburban", "urban"):

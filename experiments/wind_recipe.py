@@ -131,7 +131,7 @@ def run(args) -> int:
     from xuav_jax.sim.env import EnvConfig, make_env
 
     run_dir = Path(args.run_dir)
-    paths = [run_dir / f"seed-{s}" / "policy.msgpack" for s in args.seeds]
+    paths = [run_dir / (f"seed-{s}/policy.msgpack" if len(args.seeds) > 1 else "policy.msgpack") for s in args.seeds]
     missing = [str(p) for p in paths if not p.is_file()]
     if missing:
         raise cli.UsageError(f"no policy {missing[0]} (train it with release seeds --name {run_dir.name})")

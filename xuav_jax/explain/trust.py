@@ -651,12 +651,12 @@ def plot_curves(report: dict, kind: str, path: Path) -> None:
     cols = min(4, n)
     rows = -(-n // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), sharex=True, sharey=True, squeeze=False)
-    k = np.arange(1, 30)
     colours = {"top": "#d32f2f", "random": "#757575", "bottom": "#1565c0"}
     for ax, (name, r) in zip(axes.flat, res.items()):
         for ref, style in (("mean", "-"), ("vacant", "--")):
             for order, c in colours.items():
-                ax.plot(k, r["deletion"][ref]["curves"][order][kind], style, color=c, lw=1.2,
+                curve = r["deletion"][ref]["curves"][order][kind]
+                ax.plot(np.arange(1, len(curve) + 1), curve, style, color=c, lw=1.2,
                         label=f"{order}-k, {ref} ref." if ax is axes.flat[0] else None)
         ax.axvline(K_BAR, color="k", lw=0.5, ls=":")
         ax.set_title(name, fontsize=9)
