@@ -35,13 +35,13 @@ def vmapped(suburban_env):
 
 
 @pytest.fixture(scope="session")
-def small_recording(tmp_path_factory):
-    """A 4-episode suburban recording of the shipped policy (what explain, the trust suite and the report read)."""
+def small_recording(tmp_path_factory, suburban_env):
+    """A 4-episode suburban recording of the shipped policy (what explain, the trust suite and the report read),
+    flown on the session's suburban env (no second build of it)."""
     from xuav_jax.flight.table import evaluate
-    from xuav_jax.sim.env import EnvConfig
 
     out = tmp_path_factory.mktemp("rec")
-    evaluate(EnvConfig(), 4, 0, "sac", None, out, quiet=True, plot=False)
+    evaluate(suburban_env.config, 4, 0, "sac", None, out, quiet=True, plot=False, env=suburban_env)
     return out / "episodes.npz"
 
 

@@ -26,13 +26,12 @@ def _need_chromium():
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
+def report(tmp_path_factory, urban_env):
     from xuav_jax.flight.table import evaluate
-    from xuav_jax.sim.env import EnvConfig
 
     _need_chromium()
     out = tmp_path_factory.mktemp("browser")
-    evaluate(EnvConfig(scene="urban"), 3, 0, "sac", None, out, quiet=True, plot=False)
+    evaluate(urban_env.config, 3, 0, "sac", None, out, quiet=True, plot=False, env=urban_env)  # the session's env
     r = subprocess.run([sys.executable, "-m", "xuav_jax.report", "--scene", "urban", "--recording",
                         str(out / "episodes.npz"), "--episode", "2", "--method", "gradient", "--out", str(out / "report.html")],
                        capture_output=True, text=True, cwd=ROOT)
