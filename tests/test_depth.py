@@ -151,16 +151,23 @@ def test_view_test_and_selection_modes_agree(suburban_env):
     nearest = dataclasses.replace(CAM, selection="nearest")
     cast_first = jax.jit(lambda xy, yaw: depth.cast(tables, xy, yaw, first))
     cast_nearest = jax.jit(lambda xy, yaw: depth.cast(tables, xy, yaw, nearest))
+
+    @jax.jit  # both view tests of every primitive type at a pose, in one program (eagerly: op by op, 40 times)
+    def views(xy, yaw):
+        cam, rot = depth.camera_pose(xy, yaw, CAM)
+        out = {}
+        for kind in depth.PRIMITIVE_TYPES:
+            t = tables.table(kind)
+            rows = t.cells[depth.cell_index(tables, xy)]
+            out[kind] = (tables_mod._in_view(t, rows, cam, rot, CAM)[0], _six_plane_view(t, rows, cam, rot))
+        return out
+
     passed = 0
     for _ in range(40):
         xy = jnp.asarray(rng.uniform(-140, 140, 2), jnp.float32)
         yaw = jnp.float32(rng.uniform(-math.pi, math.pi))
-        cam, rot = depth.camera_pose(xy, yaw, CAM)
-        for kind in depth.PRIMITIVE_TYPES:
-            t = tables.table(kind)
-            rows = t.cells[depth.cell_index(tables, xy)]
-            ok, _ = tables_mod._in_view(t, rows, cam, rot, CAM)
-            np.testing.assert_array_equal(np.asarray(ok), np.asarray(_six_plane_view(t, rows, cam, rot)))
+        for kind, (ok, six) in views(xy, yaw).items():
+            np.testing.assert_array_equal(np.asarray(ok), np.asarray(six), err_msg=kind)
             passed += int(ok.sum())
         (a, ov_a), (b, ov_b) = cast_first(xy, yaw), cast_nearest(xy, yaw)
         assert not bool(ov_a) and not bool(ov_b)
@@ -174,8 +181,8 @@ def test_first_k_takes_passing_rows_in_order_and_overflow_is_flagged(suburban_en
     np.testing.assert_array_equal(np.asarray(tables_mod._first_k(ok, rows, 2, 99)), [[7, 9], [99, 99]])
     # K of one per type: somewhere a strip sees more, and cull says so
     small = suburban_env.tables.replace(k=(1, 1, 1))
-    overflowed = [bool(depth.cull(small, jnp.asarray(xy, jnp.float32), jnp.float32(0.3), CAM)[1])
-                  for xy in ((0.0, 0.0), (40.0, -30.0), (-60.0, 70.0), (90.0, 10.0))]
+    overflow = jax.jit(lambda xy: depth.cull(small, xy, jnp.float32(0.3), CAM)[1])
+    overflowed = [bool(overflow(jnp.asarray(xy, jnp.float32))) for xy in ((0.0, 0.0), (40.0, -30.0), (-60.0, 70.0), (90.0, 10.0))]
     assert any(overflowed)
 
 
