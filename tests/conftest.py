@@ -9,6 +9,11 @@ if "XUAV_TEST_NO_CACHE" not in os.environ and "JAX_COMPILATION_CACHE_DIR" not in
     import tempfile
 
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE = tempfile.mkdtemp(prefix="xuav-jax-test-cache-")
+    # Every program, not only those that take 1 s or more to compile (JAX's default): building an
+    # env compiles about 40 small ones (under 0.2 s each), which a warm cache serves; measured
+    # 2026-12-18 on this CPU: make_env('suburban') 3.7 s -> 2.6 s, a warm `python -m xuav_jax.eval` 16 s -> 14 s;
+    # no change within the noise for files run alone (test_sac, test_explain, test_env + test_eval + test_scenes).
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
