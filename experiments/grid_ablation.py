@@ -43,8 +43,8 @@ def _grids(text: str) -> list[tuple[int, int]]:
     out = []
     try:
         for part in (x.strip() for x in text.split(",") if x.strip()):
-            r, _, c = part.partition("x")
-            out.append((int(r), int(c or r)))
+            r, x, c = part.partition("x")
+            out.append((int(r), int(c if x else r)))
     except ValueError:
         out = []
     if not out or min(min(g) for g in out) < 1 or len(set(out)) != len(out):
