@@ -18,15 +18,17 @@ def _pixel(k: Intrinsics, u: float, w: float) -> tuple[int, int]:
 
 
 def test_state_features_are_the_envs(suburban_env):
+    import jax
     import jax.numpy as jnp
 
+    observation = jax.jit(suburban_env.observation)  # 200 poses: one compilation, not 200 eager passes
     rng = np.random.default_rng(0)
     for _ in range(200):
         xy, goal = rng.uniform(-150, 150, 2).astype(np.float32), rng.uniform(-150, 150, 2).astype(np.float32)
         yaw, speed, rate = rng.uniform(-4, 4), rng.uniform(0, 8), rng.uniform(-1.4, 1.4)
         v = speed * np.array([np.cos(yaw + 0.3), np.sin(yaw + 0.3)])  # any direction: the feature is the norm
-        env_obs = suburban_env.observation(jnp.zeros(25), jnp.asarray(xy), jnp.float32(yaw),
-                                           jnp.asarray([v[0], v[1], rate], jnp.float32), jnp.asarray(goal))
+        env_obs = observation(jnp.zeros(25), jnp.asarray(xy), jnp.float32(yaw),
+                              jnp.asarray([v[0], v[1], rate], jnp.float32), jnp.asarray(goal))
         np.testing.assert_allclose(state_features(xy, yaw, goal, speed, rate), np.asarray(env_obs)[25:], atol=2e-6)
 
 
