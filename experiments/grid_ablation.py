@@ -8,12 +8,14 @@ step budget on a CPU):
 
 1. trains the seeds in one program and scores each seed's policy on the eight Table I rows,
    100 episodes each (``python -m xuav_jax.release seeds``; its files under ``<out>_runs/``);
-2. times the full env step (physics, depth grid, reward, resets: ``experiments.bench_env.time_step``)
-   at ``--bench-envs`` envs on the suburban scene;
-3. flies each seed's policy ``--trust-episodes`` episodes on each committed scene
+2. flies each seed's policy ``--trust-episodes`` episodes on each committed scene
    (``python -m xuav_jax.eval``) and runs the explanation trust suite on them with the default
    method (``python -m xuav_jax.explain.trust --methods occlusion``): the top-3 deletion ratio
    (against random-3, mean reference) and the top-3 Jaccard under 1% input noise.
+
+After the training, it times every grid's full env step (physics, depth grid, reward, resets:
+``experiments.bench_env.time_step``) at ``--bench-envs`` envs on the suburban scene, side by side
+in one process (``--bench-rounds`` rounds, the best counts), so the sizes share the machine's state.
 
 Every stage is a command that resumes; this script records each stage's numbers in
 ``<out>.json`` as it finishes (a killed run keeps them and skips them when run again with the same
@@ -73,11 +75,14 @@ def build_parser():
     p.add_argument("--episodes", type=cli.integer(1, 1000, "--episodes"), default=100, help="episodes per Table I row (default 100)")
     p.add_argument("--bench-envs", type=cli.integer(1, 1 << 20, "--bench-envs"), default=4096,
                    help="envs stepped at once when timing the step (default 4096)")
-    p.add_argument("--bench-seconds", type=cli.number(0.1, "--bench-seconds"), default=3.0, help="time the step at least this long")
+    p.add_argument("--bench-seconds", type=cli.number(0.1, "--bench-seconds"), default=3.0, help="time each step at least this long")
+    p.add_argument("--bench-rounds", type=cli.integer(1, 100, "--bench-rounds"), default=3,
+                   help="rounds of timing every grid's step side by side (default 3; the best counts)")
     p.add_argument("--trust-episodes", type=cli.integer(1, 2000, "--trust-episodes"), default=20,
                    help="episodes per committed scene the trust suite explains (default 20)")
     p.add_argument("--trust-windows", type=cli.integer(10, 100000, "--trust-windows"), default=300,
                    help="windows with an action per scene the trust suite explains (default 300)")
+    p.add_argument("--bench-again", action="store_true", help="time the steps again even if the JSON holds side-by-side timings")
     p.add_argument("--trust-seeds", type=seeds, default=None, help="seeds whose policies the trust suite explains (default: all)")
     p.add_argument("--out", default=str(RESULTS / "grid_ablation"), help="output stem (default experiments/results/grid_ablation)")
     return p
@@ -115,7 +120,9 @@ def train_and_score(args, grid, folder: Path) -> dict:
             "summary": result["summary"]}
 
 
-def bench(args, grid) -> dict:
+def bench(args, grids) -> dict:
+    """env-steps/s of every grid's full step, timed side by side in this process: ``--bench-rounds``
+    rounds, each timing every grid once (compiled once, warm after the first round); the best round counts."""
     import jax
 
     from experiments.bench_env import time_step
@@ -123,12 +130,17 @@ def bench(args, grid) -> dict:
     from xuav_jax.config import preset
     from xuav_jax.sim.env import EnvConfig, make_env
 
-    camera = tree.replace(tree.replace(preset(args.preset), "env.camera.grid_rows", grid[0]), "env.camera.grid_cols", grid[1]).env.camera
-    env = make_env(EnvConfig(camera=camera))
-    t = time_step(env, args.bench_envs, 10, args.bench_seconds)
+    envs = {}
+    for grid in grids:
+        camera = tree.replace(preset(args.preset), {"env.camera.grid_rows": grid[0], "env.camera.grid_cols": grid[1]}).env.camera
+        envs[name(grid)] = make_env(EnvConfig(camera=camera))
+    cache, rounds = {}, {k: [] for k in envs}
+    for _ in range(args.bench_rounds):
+        for k, env in envs.items():
+            rounds[k].append(time_step(env, args.bench_envs, 10, args.bench_seconds, cache=cache)["env_steps_per_s"])
     dev = jax.devices()[0]
-    return {"envs": args.bench_envs, "env_steps_per_s": t["env_steps_per_s"], "device": f"{dev.platform}: {dev.device_kind}",
-            "first_call_s": t["first_call_s"]}
+    return {k: {"envs": args.bench_envs, "env_steps_per_s": max(r), "rounds": r, "device": f"{dev.platform}: {dev.device_kind}",
+                "side_by_side": list(envs)} for k, r in rounds.items()}
 
 
 def trust(args, grid, folder: Path) -> list[dict]:
@@ -240,20 +252,27 @@ def run(args) -> int:
     t0 = time.perf_counter()
     from xuav_jax.sim.features import STATE_FEATURES
 
-    for grid in args.grids:
+    def save():
+        result = {"command": portable_command("experiments.grid_ablation", sys.argv[1:]), "device": f"{dev.platform}: {dev.device_kind}",
+                  **setting, "wall_clock_s": round(time.perf_counter() - t0 + (previous.get("wall_clock_s", 0.0) if same else 0.0), 1),
+                  "grids": [grids[name(x)] for x in args.grids if name(x) in grids]}
+        atomic_write_bytes(out.with_suffix(".json"), (json.dumps(result, indent=1) + "\n").encode())
+
+    for grid in args.grids:  # training, Table I and the trust suite, grid by grid
         g = grids.setdefault(name(grid), {"grid": name(grid), "inputs": grid[0] * grid[1] + len(STATE_FEATURES)})
-        for stage, fn in (("train", lambda: train_and_score(args, grid, folder)), ("bench", lambda: bench(args, grid)),
-                          ("trust", lambda: trust(args, grid, folder))):
+        for stage, fn in (("train", lambda: train_and_score(args, grid, folder)), ("trust", lambda: trust(args, grid, folder))):
             if stage in g:
                 continue
             s0 = time.perf_counter()
             g[stage] = fn()
             g[f"{stage}_wall_clock_s"] = round(time.perf_counter() - s0, 1)
-            result = {"command": portable_command("experiments.grid_ablation", sys.argv[1:]), "device": f"{dev.platform}: {dev.device_kind}",
-                      **setting, "wall_clock_s": round(time.perf_counter() - t0 + (previous.get("wall_clock_s", 0.0) if same else 0.0), 1),
-                      "grids": [grids[name(x)] for x in args.grids if name(x) in grids]}
-            atomic_write_bytes(out.with_suffix(".json"), (json.dumps(result, indent=1) + "\n").encode())
+            save()
             print(f"grid {name(grid)}: {stage} done in {g[f'{stage}_wall_clock_s']:.0f} s", flush=True)
+    if args.bench_again or not all(grids[name(x)].get("bench", {}).get("side_by_side") for x in args.grids):
+        for k, b in bench(args, args.grids).items():  # every grid's step in one process, after the training
+            grids[k]["bench"] = b
+        save()
+        print("the steps timed side by side: " + ", ".join(f"{k} {grids[k]['bench']['env_steps_per_s']:,.0f}/s" for k in grids), flush=True)
     result = json.loads(out.with_suffix(".json").read_text())
     atomic_write_bytes(out.with_suffix(".md"), markdown(result).encode())
     plot(result, out.with_suffix(".png"))
