@@ -56,15 +56,7 @@ def _grids(text: str) -> list[tuple[int, int]]:
 
 def build_parser():
     from xuav_jax.config import PRESETS
-    from xuav_jax.flight.seeds import parse_seeds
-
-    def seeds(text):
-        import argparse
-
-        try:
-            return parse_seeds(text)
-        except ValueError as e:
-            raise argparse.ArgumentTypeError(str(e)) from None
+    from xuav_jax.release import seeds_arg as seeds
 
     p = cli.OneLineParser(prog="python -m experiments.grid_ablation", description=__doc__.split("\n\n")[0])
     p.add_argument("--grids", type=_grids, default=_grids("3,5,7,9"), help="grid sizes: 3,5,7,9 (default) or RxC,...")

@@ -33,15 +33,7 @@ WIND_BAR = 95.0  # and at least this in the wind, on every row
 
 
 def build_parser():
-    from xuav_jax.flight.seeds import parse_seeds
-
-    def seeds(text):
-        import argparse
-
-        try:
-            return parse_seeds(text)
-        except ValueError as e:
-            raise argparse.ArgumentTypeError(str(e)) from None
+    from xuav_jax.release import seeds_arg as seeds
 
     p = cli.OneLineParser(prog="python -m experiments.wind_recipe", description=__doc__.split("\n\n")[0])
     p.add_argument("--run-dir", required=True, help="the wind recipe's run folder (release seeds --name): seed-<k>/policy.msgpack")

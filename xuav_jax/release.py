@@ -175,7 +175,7 @@ def build_parser() -> cli.OneLineParser:
     cli.add_config_arguments(t, cfg.Config(), own=TABLE_OWN)
     r = sub.add_parser("seeds", help="a recipe as a distribution: train seeds in one program, every Table I row for each")
     r.add_argument("--preset", default="cpu", help="the recipe: a preset of xuav_jax.config (cpu, gpu; default cpu)")
-    r.add_argument("--seeds", type=_seeds_arg, default=list(range(8)), help="training seeds, e.g. 0-7 (default) or 0,3,5")
+    r.add_argument("--seeds", type=seeds_arg, default=list(range(8)), help="training seeds, e.g. 0-7 (default) or 0,3,5")
     r.add_argument("--episodes", type=cli.episodes, default=100, help="episodes per Table I row (default 100)")
     r.add_argument("--rows", choices=("all", "committed"), default="all",
                    help="Table I rows to score: all eight (default) or the two committed scenes (a quick look)")
@@ -190,7 +190,8 @@ def build_parser() -> cli.OneLineParser:
     return p
 
 
-def _seeds_arg(text: str) -> list[int]:
+def seeds_arg(text: str) -> list[int]:
+    """argparse type of --seeds (0-7 or 0,3,5): the seeds, or one line naming the problem."""
     import argparse
 
     from xuav_jax.flight.seeds import parse_seeds
