@@ -31,4 +31,4 @@ run seeds_gpu_recipe ${GPU8_S:-270} --preset gpu --seeds 0-7
 run gpu_one_seed_45s ${GPU1_S:-100} --preset gpu --seeds 0 --set train.time_budget_s=45
 # the cpu recipe's 8 seeds on the card with whatever time is left (its distribution, not its CPU bits)
 run seeds_cpu_recipe_gpu ${CPU8_S:-0} --preset cpu --seeds 0-7 --set train.iterations_per_call=250 train.checkpoint_every_s=3600
-kill $PACKER; pack; tail -2 $R/*.log
+kill $PACKER; pack; tail -n 2 $R/*.log

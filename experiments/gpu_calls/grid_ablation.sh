@@ -16,4 +16,4 @@ t0=$(date +%s); LOG=$R/grid_ablation_$(date +%H%M%S).log
 timeout ${GRID_S:-560} python3 -m experiments.grid_ablation --grids ${GRIDS:-3,5,7,9} --seeds 0-2 --trust-seeds 0 --preset gpu \
   --bench-envs 65536 --out $R/grid_ablation > $LOG 2>&1
 echo "exit $? process wall $(( $(date +%s) - t0 )) s" >> $LOG
-kill $PACKER; pack; tail -5 $LOG
+kill $PACKER; pack; tail -n 5 $LOG

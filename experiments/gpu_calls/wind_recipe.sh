@@ -26,4 +26,4 @@ pack
 t0=$(date +%s)
 timeout ${WIND_S:-170} python3 -m experiments.wind_recipe --run-dir $RUN --seeds 0-2 --out $R/wind_recipe > $R/wind_recipe.log 2>&1
 echo "exit $? process wall $(( $(date +%s) - t0 )) s" >> $R/wind_recipe.log
-kill $PACKER; pack; tail -3 $R/*.log
+kill $PACKER; pack; tail -n 3 $R/*.log
