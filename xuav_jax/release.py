@@ -184,6 +184,10 @@ def build_parser() -> cli.OneLineParser:
     r.add_argument("--runs-dir", default="runs", help="folder holding the run folders (default: runs)")
     r.add_argument("--out", default=None, help="output stem (default results/seeds_<preset>_recipe)")
     cli.add_config_arguments(r, cfg.Config(), prefixes=(), own={"train.seed": "--seeds"}, presets=cfg.PRESETS)
+    u = sub.add_parser("runs", help="a recipe as the distribution users get: every Table I row for each finished make train --seed s run")
+    u.add_argument("runs", nargs="+", metavar="RUN", help="finished run folders of one recipe (python -m xuav_jax.train --seed s)")
+    u.add_argument("--episodes", type=cli.episodes, default=100, help="episodes per Table I row (default 100)")
+    u.add_argument("--out", default="results/make_train_seeds", help="output stem (default results/make_train_seeds)")
     e = sub.add_parser("export", help="the deterministic policy as an ONNX graph, for runtimes without Python or JAX")
     e.add_argument("--onnx", required=True, metavar="PATH", help="the .onnx file to write")
     e.add_argument("--policy", default=None, metavar="PATH", help="policy .msgpack with its card (default: the shipped one)")
@@ -264,6 +268,16 @@ def _program(config: dict) -> dict:
 def run(args) -> int:
     if args.command == "seeds":
         return run_seeds(args)
+    if args.command == "runs":
+        from xuav_jax.flight.run_seeds_table import score_runs
+        from xuav_jax.flight.seeds import markdown
+
+        out = Path(args.out)
+        cli.writable_folder(out.parent)
+        result = score_runs([Path(r) for r in args.runs], args.episodes, out, cli.command("xuav_jax.release", args),
+                            log=lambda line: print(line, flush=True))
+        print(markdown(result))
+        return 0
     if args.command == "export":
         from xuav_jax.interop.onnx_export import export
 

@@ -30,6 +30,8 @@ class SACConfig:
     """critic Adam learning rate"""
     alpha_lr: float = 3e-4
     """entropy temperature (log alpha) Adam learning rate"""
+    lr_decay_to: float = 1.0
+    """the actor and critic learning rates fall along a cosine from their value to this fraction of it over the run's updates (1 = constant)"""
     max_grad_norm: float = 0.0
     """clip actor/critic gradients to this global norm (0 = no clipping)"""
     batch_size: int = 256
@@ -38,6 +40,8 @@ class SACConfig:
     """discount factor gamma"""
     tau: float = 0.005
     """Polyak averaging rate of the target critics"""
+    policy_average: float = 0.0
+    """Polyak rate of an averaged copy of the actor that evaluations, selection and the shipped policy use (0 = the actor itself)"""
     reward_scale: float = 1.0
     """multiplies rewards in the critic target"""
     init_alpha: float = 1.0
@@ -62,6 +66,8 @@ class SACConfig:
             (self.critic_lr > 0.0, "critic_lr must be > 0"),
             (self.alpha_lr > 0.0, "alpha_lr must be > 0"),
             (self.max_grad_norm >= 0.0, "max_grad_norm must be >= 0"),
+            (0.0 <= self.lr_decay_to <= 1.0, "lr_decay_to must be in [0, 1]"),
+            (0.0 <= self.policy_average <= 1.0, "policy_average must be in [0, 1]"),
             (self.reward_scale > 0.0, "reward_scale must be > 0"),
             (self.obs_std_min > 0.0, "obs_std_min must be > 0"),
         ]

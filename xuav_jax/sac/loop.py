@@ -112,6 +112,7 @@ def _train(env, config, folder: RunFolder, stop: signals.Stopper, *, mesh, selec
     eval_env = env.fixed_start() if hasattr(env, "fixed_start") else env  # evaluations start where the paper's do
     selector = BestPolicy(select_env or eval_env, trainer, config, folder, selection_name or getattr(env, "scene_name", folder.env_name))
     carry = trainer.reset(trainer.init(jnp.stack([jax.random.PRNGKey(s) for s in seeds])))
+    cost = trainer.training_flops(*carry) if trainer.mesh.size == 1 else None  # XLA's count of one call's two bodies
     (ts, env_state, buffer), wall0 = folder.start(carry, selector, resume, command)
     env_steps, wall, t_start, t_ckpt = _steps(ts), wall0, time.perf_counter(), time.perf_counter()
     try:
@@ -146,7 +147,7 @@ def _train(env, config, folder: RunFolder, stop: signals.Stopper, *, mesh, selec
     if not lead:
         return {"env": folder.env_name, "run_dir": portable(folder.dir), "final_success_rate": None, "env_steps": env_steps,
                 "process_index": jax.process_index()}
-    return _finish(folder, trainer, ts, eval_env, selector, config, wall)
+    return _finish(folder, trainer, ts, eval_env, selector, config, wall, cost)
 
 
 def _steps(ts) -> int:
@@ -154,7 +155,16 @@ def _steps(ts) -> int:
     return int(np.asarray(jax.device_get(ts.env_steps)).reshape(-1)[0])
 
 
-def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, config, wall: float) -> dict:
+def training_flops(cost: dict | None, iterations: int, updates: int) -> dict:
+    """A seed's training FLOPs by XLA's cost analysis (``Trainer.training_flops``): every
+    iteration's env step and store plus every gradient update made; ``{}`` without a count."""
+    if cost is None:
+        return {}
+    return {"training_flops": iterations * cost["collect_flops"] + updates * cost["update_flops"],
+            "flops_per_update": cost["update_flops"], "flops_per_env_iteration": cost["collect_flops"]}
+
+
+def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, config, wall: float, cost: dict | None) -> dict:
     """Ship each seed's chosen policy (its best evaluated, else its last), score it on fresh episodes, write the records."""
     t, seeds = config.train, folder.seeds
     last = stacked_policy_params(trainer, ts)
@@ -184,7 +194,8 @@ def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, conf
                    selector.evals[i])
         tsi = jax.tree.map(lambda x: np.asarray(x)[i], jax.device_get((ts.iteration, ts.updates)))
         result = {"env": folder.env_name, "seed": seed, "run_dir": portable(seed_dir), "final_success_rate": final and final["success_rate"],
-                  "final_eval": final, **run, "iterations": int(tsi[0]), "updates": int(tsi[1]), "curve": curve,
+                  "final_eval": final, **run, "iterations": int(tsi[0]), "updates": int(tsi[1]),
+                  **training_flops(cost, int(tsi[0]), int(tsi[1])), "curve": curve,
                   "eval_curve": {k: [p[k] for p in selector.evals[i]] for k in ("env_steps", "wall_clock_s", "success_rate")},
                   "policy_env_steps": chosen, "selection_env": selector.name if selector.enabled else None}
         if len(seeds) > 1:

@@ -83,6 +83,7 @@ class TrainingState:
     iteration: jax.Array  # () int32, training iterations done
     updates: jax.Array  # () int32, gradient updates done
     rng: jax.Array  # (2,) uint32 PRNG key
+    average_actor_params: Any = None  # Polyak average of the actor (sac.policy_average > 0), else None
 
 
 class Trainer(NamedTuple):
@@ -93,6 +94,7 @@ class Trainer(NamedTuple):
     mesh: Mesh
     num_seeds: int = 1
     seed_axis: bool = False  # every state leaf carries a leading seed axis (always when num_seeds > 1)
+    training_flops: Callable | None = None  # (ts, env_state, buffer) -> XLA's FLOPs of one call (one seed, one device)
 
 
 def tree_all_finite(tree) -> jax.Array:
@@ -101,7 +103,18 @@ def tree_all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.ones((), bool)
 
 
-def _adam(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
+def planned_updates(config: TrainConfig, sac: SACConfig) -> int:
+    """The gradient updates the step budget makes: every iteration once the replay holds
+    ``max(batch_size, min(learning_starts, replay_capacity))`` rows."""
+    iterations = -(-config.total_env_steps // (config.num_envs * config.iterations_per_call)) * config.iterations_per_call
+    first = -(-max(sac.batch_size, min(config.learning_starts, config.replay_capacity)) // config.num_envs)
+    return max(0, iterations - first + 1) * config.updates_per_iteration
+
+
+def _adam(lr: float, max_grad_norm: float, decay_to: float = 1.0, updates: int = 0) -> optax.GradientTransformation:
+    """Adam at ``lr``, or along a cosine from ``lr`` to ``decay_to * lr`` over ``updates`` updates."""
+    if decay_to < 1.0 and updates > 0:
+        lr = optax.cosine_decay_schedule(lr, updates, alpha=decay_to)
     if max_grad_norm > 0:
         return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.adam(lr))
     return optax.adam(lr)
@@ -153,8 +166,9 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
         reward_scale=sac.reward_scale,
         target_entropy=sac.target_entropy_per_dim * action_size,
     )
-    actor_opt = _adam(sac.actor_lr, sac.max_grad_norm)
-    critic_opt = _adam(sac.critic_lr, sac.max_grad_norm)
+    total_updates = planned_updates(config, sac)
+    actor_opt = _adam(sac.actor_lr, sac.max_grad_norm, sac.lr_decay_to, total_updates)
+    critic_opt = _adam(sac.critic_lr, sac.max_grad_norm, sac.lr_decay_to, total_updates)
     alpha_opt = optax.adam(sac.alpha_lr)
     # Updates start once the replay holds this many transitions (again after a resume).
     min_replay = max(batch_size, min(config.learning_starts, config.replay_capacity))
@@ -221,6 +235,7 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
             iteration=counter,
             updates=counter,
             rng=rng,
+            average_actor_params=actor_params if sac.policy_average > 0 else None,
         )
 
     def reset_local(ts: TrainingState):
@@ -234,8 +249,10 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
         return normalizer_params(ts.obs_stats, sac.normalize_observations, sac.obs_std_min)
 
     def policy_params(ts: TrainingState) -> dict:
-        """Params for ``policy_apply``: actor weights plus the normaliser it was trained with."""
-        return {"actor": ts.actor_params, **obs_norm(ts)}
+        """Params for ``policy_apply``: actor weights (the averaged ones with ``policy_average``)
+        plus the normaliser it was trained with."""
+        actor = ts.actor_params if ts.average_actor_params is None else ts.average_actor_params
+        return {"actor": actor, **obs_norm(ts)}
 
     def global_normal(key: jax.Array, rows: int) -> jax.Array:
         """This device's rows of ``normal(key, (rows, action_size))``, the one-device draw."""
@@ -270,6 +287,9 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
         log_alpha = optax.apply_updates(ts.log_alpha, updates)
 
         target_critic_params = optax.incremental_update(critic_params, ts.target_critic_params, sac.tau)
+        if ts.average_actor_params is not None:
+            ts = ts.replace(average_actor_params=optax.incremental_update(actor_params, ts.average_actor_params,
+                                                                          sac.policy_average))
         ts = ts.replace(
             actor_params=actor_params,
             critic_params=critic_params,
@@ -290,10 +310,9 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
         }
         return ts, metrics
 
-    def iteration(carry, _unused=None):
-        """Step this device's envs once, store the transitions, run the gradient updates."""
-        ts, env_state, buffer = carry
-        buffer = local_view(buffer)
+    def collect(ts: TrainingState, env_state, buffer: ReplayBuffer):
+        """Step this device's envs once with the stochastic policy and store the transitions;
+        ``buffer`` is this device's view.  Returns ``(ts, next_state, buffer, update_key)``."""
         rng, k_act, k_random, k_update = jax.random.split(ts.rng, 4)
         obs = env_state.obs  # (num_envs / D, obs_size)
         if sac.normalize_observations:
@@ -317,7 +336,13 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
                 next_obs=next_state.info["terminal_obs"],
             ),
         )
-        ts = ts.replace(rng=rng, env_steps=ts.env_steps + num_envs)
+        return ts.replace(rng=rng, env_steps=ts.env_steps + num_envs), next_state, buffer, k_update
+
+    def iteration(carry, _unused=None):
+        """Step this device's envs once, store the transitions, run the gradient updates."""
+        ts, env_state, buffer = carry
+        ts, next_state, buffer, k_update = collect(ts, env_state, local_view(buffer))
+        done = next_state.done
 
         def updates(ts):
             ts, m = jax.lax.scan(
@@ -354,6 +379,35 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
         )
         return ts, env_state, buffer, summary
 
+    def training_flops(ts: TrainingState, env_state, buffer: ReplayBuffer) -> dict:
+        """XLA's cost analysis of one training call of one seed on one device, from its two parts.
+
+        XLA counts a loop body once, whatever its trip count, so ``train_call`` alone under-counts
+        by the iterations it scans; this counts its two bodies instead, ``collect`` (act, step
+        every env, store) and one ``sgd_step`` (compiled), and multiplies:
+        ``per_call = iterations_per_call * (collect + updates_per_iteration * update)``.
+        Loops inside the env step (the physics solver's iterations) are still counted once: the
+        env's share is a lower bound, the updates' is exact.  Arguments as ``train_call`` takes them.
+        """
+        if n_dev > 1:
+            raise DeviceError("training_flops counts the one-device program; build the trainer on one device")
+        if seed_axis or num_seeds > 1:
+            ts, env_state, buffer = seed_state((ts, env_state, buffer), 0)
+
+        def flops(fn, *args, compiled: bool) -> float:
+            lowered = jax.jit(fn).lower(*args)
+            analysis = (lowered.compile() if compiled else lowered).cost_analysis()
+            analysis = analysis[0] if isinstance(analysis, (list, tuple)) else analysis
+            return float(analysis["flops"])
+
+        # the update as compiled (exact); the env step from its HLO before optimisation (its
+        # compilation would cost as much as the count is worth: a few per cent of the total)
+        collect_flops = flops(collect, ts, env_state, buffer, compiled=False)
+        update_flops = flops(lambda t, b, k: sgd_step(t, k, b)[0], ts, buffer, ts.rng, compiled=True)
+        per_iteration = collect_flops + config.updates_per_iteration * update_flops
+        return {"collect_flops": collect_flops, "update_flops": update_flops,
+                "per_call_flops": config.iterations_per_call * per_iteration}
+
     specs = (REPLICATED, SPLIT, _BUFFER_SPEC)
     if num_seeds == 1:
         init = jax.jit(init_local, out_shardings=replicated)  # one compilation instead of eager op dispatches
@@ -369,7 +423,7 @@ def make_trainer(env, config: TrainConfig, sac: SACConfig, mesh: Mesh | None = N
         reset = jax.jit(jax.vmap(reset_local))
         train_call = jax.jit(jax.vmap(train_call_local), donate_argnums=(0, 1, 2))
     return Trainer(init=init, reset=reset, train_call=train_call, policy_params=policy_params, mesh=mesh,
-                   num_seeds=num_seeds, seed_axis=seed_axis or num_seeds > 1)
+                   num_seeds=num_seeds, seed_axis=seed_axis or num_seeds > 1, training_flops=training_flops)
 
 
 def add_seed_axis(tree):

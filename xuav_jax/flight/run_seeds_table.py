@@ -1,0 +1,118 @@
+"""A recipe as a distribution over the runs users make: ``make train --seed s`` for each seed,
+every seed's shipped policy on every Table I row.
+
+``python -m xuav_jax.release runs runs/cpu-seed0 runs/cpu-seed1 ...`` (:func:`score_runs`)
+reads finished run folders of one recipe (the same config but for ``train.seed``), flies each
+run's ``policy.msgpack`` on the rows of Table I (:data:`xuav_jax.scenes.splits.TABLE_ROWS`),
+100 episodes per row with the episodes of ``python -m xuav_jax.eval`` (seed 0), all seeds in
+one rollout per row, and writes ``<out>.json`` / ``.md`` / ``.png`` in the shape of
+:mod:`xuav_jax.flight.seeds` (per seed, then min / median / mean per row), with each run's
+training wall clock, FLOPs and policy digest.  Nothing here picks a seed: the table reports
+every run given.  Rows already scored for the same policies are kept when it runs again.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from xuav_jax.errors import UserError
+from xuav_jax.files import atomic_write_bytes, portable
+from xuav_jax.flight.policy import digest
+from xuav_jax.flight.seeds import markdown, plot, summary
+from xuav_jax.sac.checkpoint import load_policy_params
+from xuav_jax.sac.selection import success_rates
+from xuav_jax.scenes.splits import TABLE_ROWS
+from xuav_jax.sim.env import EnvConfig, make_env
+from xuav_jax.sim.features import DEFAULT_LAYOUT, NUM_ACTIONS
+
+FORMAT = "xuav_jax.recipe_runs/1"
+
+
+class RunsError(UserError):
+    """The run folders given are not finished runs of one recipe."""
+
+
+def read_runs(run_dirs: list[Path]) -> list[dict]:
+    """Each run's ``result.json`` with its folder; ``RunsError`` unless finished runs of one recipe, distinct seeds."""
+    runs = []
+    for d in run_dirs:
+        path = Path(d) / "result.json"
+        if not path.is_file() or not (Path(d) / "policy.msgpack").is_file():
+            raise RunsError(f"{d} holds no finished run (result.json and policy.msgpack): train it with python -m xuav_jax.train")
+        try:
+            result = json.loads(path.read_text())
+            config = dict(result["config"])
+            seed = int(result["seed"])
+        except (OSError, ValueError, KeyError, TypeError):
+            raise RunsError(f"{path} is not the result of a training run") from None
+        runs.append({"dir": Path(d), "result": result, "seed": seed, "config": config})
+    recipe = [_without_seed(r["config"]) for r in runs]
+    if any(c != recipe[0] for c in recipe):
+        odd = next(r["dir"] for r, c in zip(runs, recipe) if c != recipe[0])
+        raise RunsError(f"{odd} was trained with another recipe than {runs[0]['dir']} (their configs differ beyond train.seed)")
+    seeds = [r["seed"] for r in runs]
+    if len(set(seeds)) != len(seeds):
+        raise RunsError(f"two runs have the same seed ({seeds}): give each seed once")
+    return runs
+
+
+def _without_seed(config: dict) -> dict:
+    train = {k: v for k, v in config.get("train", {}).items() if k not in ("seed", "time_budget_s", "checkpoint_every_s")}
+    return {**config, "train": train}
+
+
+def score_runs(run_dirs: list[Path], episodes: int, out: Path, command: str, rows=TABLE_ROWS, log=print) -> dict:
+    """Fly every run's policy on ``rows`` (``episodes`` each, eval's episodes); write ``out``.*; return the result."""
+    runs = read_runs(run_dirs)
+    t0 = time.perf_counter()
+    stacked = [load_policy_params(r["dir"] / "policy", action_size=NUM_ACTIONS, layout=DEFAULT_LAYOUT)[0] for r in runs]
+    params = jax.tree.map(lambda *x: jnp.stack(x), *stacked)
+    digests = [digest(r["dir"] / "policy.msgpack") for r in runs]
+    previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
+    same = previous.get("policy_sha256") == digests and previous.get("episodes") == episodes
+    done = {(r["scene"], r["scene_seed"]): r for r in previous.get("row_results", []) if same}
+    keys = jnp.tile(jax.random.split(jax.random.PRNGKey(0), episodes), (len(runs), 1))  # eval's episodes, every seed
+    for scene, scene_seed in rows:
+        if (scene, scene_seed) in done:
+            continue
+        row_env = make_env(EnvConfig(scene=scene, scene_seed=scene_seed))
+        rates = success_rates(row_env, params, episodes, keys)
+        done[(scene, scene_seed)] = {"scene": scene, "scene_seed": scene_seed, "per_seed": rates}
+        log(f"{scene} {scene_seed or 'committed'}: " + " ".join(f"{100 * r['success_rate']:.0f}" for r in rates))
+        result = _write(out, runs, digests, episodes, command, done, t0, final=False)
+    return _write(out, runs, digests, episodes, command, done, t0, final=True)
+
+
+def _write(out: Path, runs: list[dict], digests: list[str], episodes: int, command: str, done: dict, t0: float,
+           final: bool) -> dict:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    seeds = []
+    for i, r in enumerate(runs):
+        res = r["result"]
+        seeds.append({"seed": r["seed"], "run_dir": portable(r["dir"]), "policy_sha256": digests[i],
+                      "policy_env_steps": res.get("policy_env_steps"),
+                      "selection_success_rate": max(res.get("eval_curve", {}).get("success_rate", []), default=None),
+                      "validation_curve": res.get("eval_curve"), "training_wall_clock_s": res.get("wall_clock_s"),
+                      "process_wall_clock_s": res.get("process_wall_clock_s"), "training_flops": res.get("training_flops"),
+                      "updates": res.get("updates"), "env_steps": res.get("env_steps"), "commands": res.get("commands"),
+                      "rows": [{"scene": d["scene"], "scene_seed": d["scene_seed"], **d["per_seed"][i]} for d in done.values()]})
+    first = runs[0]["result"]
+    result = {"format": FORMAT, "command": command, "preset": "runs", "overrides": [],
+              "device": first.get("device"), "machine": first.get("machine"), "episodes": episodes,
+              "seeds_trained": [r["seed"] for r in runs], "policy_sha256": digests, "env_steps": first.get("env_steps"),
+              "total_env_steps": first["config"]["train"]["total_env_steps"],
+              "training_wall_clock_s": sum(r["result"].get("wall_clock_s") or 0 for r in runs),
+              "scoring_wall_clock_s": round(time.perf_counter() - t0, 1), "checkpoint_bytes": first.get("checkpoint_bytes"),
+              "complete": final and len(done) == len(TABLE_ROWS), "config": first["config"], "seeds": seeds,
+              "summary": summary(seeds), "row_results": list(done.values())}
+    atomic_write_bytes(out.with_suffix(".json"), (json.dumps(result, indent=1) + "\n").encode())
+    if final:
+        atomic_write_bytes(out.with_suffix(".md"), markdown(result).replace(
+            "(one program)", "(summed over the runs, each its own process)").encode())
+        plot(result, out.with_suffix(".png"))
+    return result
