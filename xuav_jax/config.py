@@ -23,6 +23,7 @@ from xuav_jax import tree
 from xuav_jax.sac.config import SACConfig, TrainConfig
 from xuav_jax.scenes.splits import VALIDATION_LAYOUTS
 from xuav_jax.sim.env import EnvConfig
+from xuav_jax.sim.reward import RewardConfig
 from xuav_jax.sim.starts import StartConfig
 from xuav_jax.tree import ConfigError
 
@@ -48,7 +49,7 @@ class Config:
 
 
 _RECIPE = Config(
-    env=EnvConfig(layouts=9, starts=StartConfig(near_goal_start_prob=0.2)),
+    env=EnvConfig(layouts=9, starts=StartConfig(near_goal_start_prob=0.2), reward=RewardConfig(delta=0.997)),
     train=TrainConfig(
         total_env_steps=720_000,
         time_budget_s=1500.0,
@@ -59,13 +60,16 @@ _RECIPE = Config(
         select_scene_seeds=VALIDATION_LAYOUTS,
         eval_during_episodes=300,
     ),
-    sac=SACConfig(critic_layer_norm=False),
+    sac=SACConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), critic_layer_norm=False),
 )
-"""The training recipe: 16 envs, 2 SAC updates of batch 256 per iteration, critics without
-LayerNorm, nine suburban layouts, a fifth of the episodes started at rest near the goal,
-720k env steps (about 11 minutes on 2 CPU cores; the budget was 1.2M until 2026-12-18); every 120k steps the deterministic policy flies 300 episodes spread over
-suburban validation layouts 4-6 (tiled, each episode in a random one) and the best one ships (docs/results.md: how each choice was
-measured)."""
+"""The training recipe: 16 envs, 2 SAC updates of batch 256 per iteration through 128-wide
+actor and critics (without LayerNorm), eq. (3)'s delta = 0.997 (a hover step costs
+alpha_1 * 0.003 * d / d_0: with delta = 1 hovering is free, and the policy hovered in front of
+tall buildings), nine suburban layouts, a fifth of the episodes started at rest near the goal,
+720k env steps; every 120k steps the deterministic policy flies 300 episodes spread over
+suburban validation layouts 4-6 (tiled, each episode in a random one) and the best one ships.
+The widths and delta were chosen on 2,000 episodes of suburban and urban validation layouts
+4-8 (``experiments/results/recipe_validation.json``; docs/results.md)."""
 
 _GPU = tree.replace(_RECIPE, {
     "train.num_envs": 1024,
