@@ -8,7 +8,7 @@
 # the CPU numerics are pinned (xuav_jax.machine), so a run's bytes do not depend on its core
 # count.  A run folder that already holds a finished run is kept; a stopped one is resumed.
 # Then `python -m xuav_jax.release runs` scores every policy on every Table I row into
-# results/make_train_seeds.{json,md,png}.  Logs: runs/cpu-seed<s>.log.
+# results/make_train_seeds.{json,md,png} (SCORE=0: train only).  Logs: runs/cpu-seed<s>.log.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-0-7}
@@ -38,5 +38,6 @@ for s in $list; do
   on_core[$c]=$!
 done
 wait
+[ "${SCORE:-1}" = 1 ] || exit 0  # SCORE=0: train only
 dirs=(); for s in $list; do dirs+=(runs/cpu-seed$s); done
 "$py" -m xuav_jax.release runs "${dirs[@]}" --out results/make_train_seeds
