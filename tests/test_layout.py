@@ -7,7 +7,7 @@ import xuav_jax
 
 ROOT = Path(xuav_jax.__file__).parent
 LEVELS = [
-    ("ground floor", {"errors", "tree", "files", "signals", "machine", "parallel", "_quiet", "__init__"}),
+    ("ground floor", {"errors", "tree", "files", "signals", "machine", "compile_cache", "parallel", "_quiet", "__init__"}),
     ("scenes", {"scenes"}),
     ("sim", {"sim"}),
     ("sac", {"sac"}),

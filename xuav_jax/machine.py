@@ -50,7 +50,8 @@ def _version(name: str) -> str | None:
         return None
 
 
-def _cpuinfo() -> tuple[str | None, list[str] | None]:
+def cpuinfo() -> tuple[str | None, list[str] | None]:
+    """The CPU model name and its /proc/cpuinfo flags (``None`` each where unreadable)."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
             text = f.read()
@@ -79,7 +80,7 @@ def fingerprint(backend: bool = True) -> dict:
     uninitialised so :func:`pin_cpu_numerics` can still act), ``xla_flags`` (``XLA_FLAGS`` or
     ``""``), ``packages`` (versions of :data:`PACKAGES`, ``None`` if not installed).
     """
-    model, flags = _cpuinfo()
+    model, flags = cpuinfo()
     have = set(flags or ())
     try:
         import jax
