@@ -56,11 +56,10 @@ def _grids(text: str) -> list[tuple[int, int]]:
 
 def build_parser():
     from xuav_jax.config import PRESETS
-    from xuav_jax.release import seeds_arg as seeds
 
     p = cli.OneLineParser(prog="python -m experiments.grid_ablation", description=__doc__.split("\n\n")[0])
     p.add_argument("--grids", type=_grids, default=_grids("3,5,7,9"), help="grid sizes: 3,5,7,9 (default) or RxC,...")
-    p.add_argument("--seeds", type=seeds, default=[0, 1, 2], help="training seeds (default 0-2)")
+    p.add_argument("--seeds", type=cli.seed_list, default=[0, 1, 2], help="training seeds (default 0-2)")
     p.add_argument("--preset", default="gpu", choices=tuple(PRESETS), help="the recipe (default gpu)")
     p.add_argument("--set", dest="overrides", nargs="+", default=[], metavar="PATH=VALUE",
                    help="config overrides for every size (release seeds --set), e.g. train.total_env_steps=120000")
@@ -75,7 +74,7 @@ def build_parser():
     p.add_argument("--trust-windows", type=cli.integer(10, 100000, "--trust-windows"), default=300,
                    help="windows with an action per scene the trust suite explains (default 300)")
     p.add_argument("--bench-again", action="store_true", help="time the steps again even if the JSON holds side-by-side timings")
-    p.add_argument("--trust-seeds", type=seeds, default=None, help="seeds whose policies the trust suite explains (default: all)")
+    p.add_argument("--trust-seeds", type=cli.seed_list, default=None, help="seeds whose policies the trust suite explains (default: all)")
     p.add_argument("--out", default=str(RESULTS / "grid_ablation"), help="output stem (default experiments/results/grid_ablation)")
     return p
 
@@ -227,7 +226,7 @@ def plot(result: dict, path: Path) -> None:
 def run(args) -> int:
     import jax
 
-    from xuav_jax.sac.checkpoint import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
 
     out = Path(args.out)
     if not out.resolve().parent.is_dir():

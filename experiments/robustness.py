@@ -107,7 +107,7 @@ def run(args) -> int:
 def _write(out: Path, args, done: list, seconds: float) -> None:
     import jax
 
-    from xuav_jax.sac.checkpoint import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
 
     dev = jax.devices()[0]
     payload = {"command": portable_command("experiments.robustness", sys.argv[1:]), "device": f"{dev.platform}: {dev.device_kind}",

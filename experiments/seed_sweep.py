@@ -39,7 +39,7 @@ def main(argv=None) -> int:
         cut = argv.index("--")
         argv, extra = argv[:cut], argv[cut + 1:]
     p = cli.OneLineParser(prog="python -m experiments.seed_sweep", description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", default="1,2,3,4", help="comma-separated training seeds")
+    p.add_argument("--seeds", type=cli.seed_list, default=[1, 2, 3, 4], help="training seeds, e.g. 1-4 (default) or 1,3")
     p.add_argument("--concurrency", type=int, default=0, help="runs at once (0 = all)")
     p.add_argument("--runs-dir", default="runs/sweep", help="where the runs' folders go")
     p.add_argument("--collect", default=None, help="copy each run's policy and result here (default: none)")
@@ -47,12 +47,7 @@ def main(argv=None) -> int:
                    help="XLA_PYTHON_CLIENT_MEM_FRACTION per run on a GPU (0 = 0.9 / runs at once)")
     p.add_argument("--out", default=str(RESULTS / "seed_sweep.json"), help="summary JSON path")
     args = p.parse_args(argv)
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s]
-    except ValueError:
-        p.error(f"--seeds must be comma-separated integers, got {args.seeds!r}")
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        p.error("--seeds must be distinct non-negative integers")
+    seeds = args.seeds
     if any(a in ("--seed", "--name", "--runs-dir", "--resume") for a in extra):
         p.error("--seed, --name, --runs-dir and --resume are set per run by the sweep")
     if args.concurrency < 0 or not 0.0 <= args.mem_fraction < 1.0:

@@ -33,11 +33,9 @@ WIND_BAR = 95.0  # and at least this in the wind, on every row
 
 
 def build_parser():
-    from xuav_jax.release import seeds_arg as seeds
-
     p = cli.OneLineParser(prog="python -m experiments.wind_recipe", description=__doc__.split("\n\n")[0])
     p.add_argument("--run-dir", required=True, help="the wind recipe's run folder (release seeds --name): seed-<k>/policy.msgpack")
-    p.add_argument("--seeds", type=seeds, default=[0, 1, 2], help="seeds of the run folder to fly (default 0-2)")
+    p.add_argument("--seeds", type=cli.seed_list, default=[0, 1, 2], help="seeds of the run folder to fly (default 0-2)")
     p.add_argument("--wind", type=cli.number(0.0, "--wind"), default=6.0, help="mean wind speed, m/s (default 6)")
     p.add_argument("--gust-ratio", type=cli.number(0.0, "--gust-ratio"), default=0.2,
                    help="gust standard deviation as a share of the mean speed (default 0.2)")
@@ -118,7 +116,8 @@ def run(args) -> int:
     import jax
 
     from xuav_jax.flight.policy import default_policy
-    from xuav_jax.sac.checkpoint import atomic_write_bytes, load_policy_params
+    from xuav_jax.files import atomic_write_bytes
+    from xuav_jax.sac.checkpoint import load_policy_params
     from xuav_jax.sac.selection import success_rates
     from xuav_jax.sim.env import EnvConfig, make_env
 

@@ -1,23 +1,25 @@
 """Shared fixtures: one env per scene for the whole session (construction and compilation are the slow part)."""
 
+import inspect
 import os
+import subprocess
+import sys
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
-if "XUAV_TEST_NO_CACHE" not in os.environ and "JAX_COMPILATION_CACHE_DIR" not in os.environ:
-    # One compilation cache for the run, shared by both workers and every CLI the tests start:
-    # the same programs (the env step, the eval rollout, the trainer) compile once.
-    import tempfile
 
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE = tempfile.mkdtemp(prefix="xuav-jax-test-cache-")
-    # Every program, not only those that take 1 s or more to compile (JAX's default): building an
-    # env compiles about 40 small ones (under 0.2 s each), which a warm cache serves; measured
-    # 2026-12-18 on this CPU: make_env('suburban') 3.7 s -> 2.6 s, a warm `python -m xuav_jax.eval` 16 s -> 14 s;
-    # no change within the noise for files run alone (test_sac, test_explain, test_env + test_eval + test_scenes).
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+from xuav_jax import compile_cache  # noqa: E402
+
+# The commands' compilation cache (xuav_jax.compile_cache: ~/.cache/xuav_jax/jax, XUAV_JAX_CACHE_DIR,
+# XUAV_JAX_NO_CACHE=1), for this process and every command a test starts: a program compiles once
+# per machine, not once per test run, worker or subprocess.
+CACHE = compile_cache.enable()
+if CACHE is not None:
+    os.environ[compile_cache.FOLDER_VARIABLE] = str(CACHE.parent)  # the subprocesses' folder() is CACHE
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from xuav_jax.flight.table import evaluate  # noqa: E402
 from xuav_jax.sim.env import make_env  # noqa: E402
 from xuav_jax.sim.wrappers import AutoReset  # noqa: E402
 
@@ -43,8 +45,6 @@ def vmapped(suburban_env):
 def small_recording(tmp_path_factory, suburban_env):
     """A 4-episode suburban recording of the shipped policy (what explain, the trust suite and the report read),
     flown on the session's suburban env (no second build of it)."""
-    from xuav_jax.flight.table import evaluate
-
     out = tmp_path_factory.mktemp("rec")
     evaluate(suburban_env.config, 4, 0, "sac", None, out, quiet=True, plot=False, env=suburban_env)
     return out / "episodes.npz"
@@ -55,10 +55,6 @@ def _commands_in_subprocesses_are_slow(request, monkeypatch):
     """A test that starts this Python on a command (``python -m ...``, a script) must be marked
     ``slow``, and a ``slow`` test must start one or be marked ``end_to_end`` (``slow`` is exactly the
     subprocess, multi-device and end-to-end set that ``make test-fast`` skips)."""
-    import inspect
-    import subprocess
-    import sys
-
     started = []
     real_init = subprocess.Popen.__init__
 
@@ -77,11 +73,3 @@ def _commands_in_subprocesses_are_slow(request, monkeypatch):
         pytest.fail(f"starts {started[0]!r} in a subprocess but is not marked slow", pytrace=False)
     if slow and not started and request.node.get_closest_marker("end_to_end") is None:
         pytest.fail("is marked slow but starts no subprocess: mark it end_to_end too, or drop slow", pytrace=False)
-
-
-def pytest_unconfigure(config):
-    """The run's compilation cache goes when the run ends (in the process that made it)."""
-    import shutil
-
-    if "_CACHE" in globals() and not hasattr(config, "workerinput"):
-        shutil.rmtree(_CACHE, ignore_errors=True)

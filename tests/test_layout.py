@@ -3,20 +3,22 @@
 import ast
 from pathlib import Path
 
+import pytest
+
 import xuav_jax
 
 ROOT = Path(xuav_jax.__file__).parent
 LEVELS = [
-    ("ground floor", {"errors", "tree", "files", "signals", "machine", "compile_cache", "parallel", "_quiet", "__init__"}),
+    ("ground floor", {"errors", "tree", "files", "signals", "machine", "compile_cache", "parallel", "cli", "_quiet", "__init__"}),
     ("scenes", {"scenes"}),
     ("sim", {"sim"}),
     ("sac", {"sac"}),
+    ("config", {"config"}),
     ("flight", {"flight"}),
     ("explain", {"explain"}),
     ("report", {"report"}),
     ("interop and deploy", {"interop", "deploy"}),
-    ("config", {"config"}),
-    ("commands", {"cli", "train", "eval", "release"}),
+    ("commands", {"train", "eval", "release"}),
 ]
 COMMANDS = {"__main__", "trust"}  # a room's command modules (python -m xuav_jax.<room>[.trust]) sit on top
 
@@ -54,3 +56,28 @@ def test_no_import_points_up_a_level():
                 if level(target) > own:
                     bad.append(f"xuav_jax/{rel}.py:{line} ({LEVELS[own][0]}) imports {m} ({LEVELS[level(target)][0]})")
     assert not bad, "imports that point up a level:\n" + "\n".join(bad)
+
+
+def arrows_pointing_up() -> dict[tuple[str, str], list[str]]:
+    """Room -> room imports that point up, a room's command modules (``__main__``, ``trust``)
+    counted in their room: ``{(room, room above): ["module:line", ...]}``."""
+    def room_level(module: str) -> int:
+        first = module.split(".")[0]
+        return next(i for i, (_, names) in enumerate(LEVELS) if first in names)
+
+    arrows = {}
+    for path in sorted(ROOT.rglob("*.py")):
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        for line, mods in imports(path):
+            for m in mods:
+                target = m.removeprefix("xuav_jax").lstrip(".") or "__init__"
+                if room_level(target) > room_level(module):
+                    arrows.setdefault((module.split(".")[0], target.split(".")[0]), []).append(f"{module}:{line}")
+    return arrows
+
+
+@pytest.mark.xfail(strict=True, reason="4 today: scenes -> sim and config (scenes --check reads env settings), "
+                                       "explain and report -> eval (eval.recording_for, the explain branch's)")
+def test_at_most_two_arrows_point_up():
+    arrows = arrows_pointing_up()
+    assert len(arrows) <= 2, "\n".join(f"{a} -> {b}: {', '.join(where)}" for (a, b), where in arrows.items())

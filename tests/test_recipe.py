@@ -1,18 +1,19 @@
 """``python -m xuav_jax.release seeds``: a recipe over seeds in one program, its table, its resume."""
 
+import argparse
 import json
 
 import pytest
 
 from xuav_jax import release
-from xuav_jax.flight.seeds import parse_seeds
+from xuav_jax import cli
 
 
 def test_seed_lists():
-    assert parse_seeds("0-3") == [0, 1, 2, 3] and parse_seeds("5,1,9") == [5, 1, 9]
-    for bad in ("", "0,0", "3-1", "-1", "0-99999999999", "x"):
-        with pytest.raises(ValueError, match="--seeds must be distinct integers"):
-            parse_seeds(bad)
+    assert cli.seed_list("0-3") == [0, 1, 2, 3] and cli.seed_list("5,1,9") == [5, 1, 9]
+    for bad in ("", "0,0", "3-1", "-1", "0-99999999999", "x", "4294967296"):
+        with pytest.raises(argparse.ArgumentTypeError, match="--seeds must be distinct integers"):
+            cli.seed_list(bad)
 
 
 @pytest.mark.slow

@@ -172,7 +172,7 @@ def test_no_renderer_names_every_backend_tried(monkeypatch, capsys, tmp_path):
 def test_atomic_write_leaves_the_old_file_when_interrupted(tmp_path, monkeypatch):
     import os
 
-    from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
 
     target = tmp_path / "report.html"
     atomic_write_bytes(target, b"old")

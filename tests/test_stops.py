@@ -37,7 +37,7 @@ def test_a_signal_during_the_first_compilation_stops_at_once(tmp_path, sig, own_
     in one line, with 128 + the signal's number, and the folder it made (and runs/) is gone."""
     name = "compiling"
     ckpt = tmp_path / "runs" / name / "checkpoint.msgpack"
-    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=own_cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+    env = dict(os.environ, XUAV_JAX_CACHE_DIR=own_cache,
                PYTHONPATH=str(REPO))  # a real compilation of the first call: no other run's cache
     proc = subprocess.Popen(
         [sys.executable, "-m", "xuav_jax.train", "--scene", "suburban", "--name", name, "--train.num_envs", "4",

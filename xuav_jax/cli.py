@@ -20,6 +20,8 @@ from typing import Callable, NamedTuple, Sequence
 
 from xuav_jax import tree
 from xuav_jax.errors import UsageError, UserError  # noqa: F401  (UsageError: the commands raise it from here)
+from xuav_jax.files import portable_command
+from xuav_jax.signals import Stopper
 
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed
 MAX_EPISODES = 20_000
@@ -73,6 +75,36 @@ def int_list(text: str) -> list[int]:
     if not values or min(values) < 0:
         raise argparse.ArgumentTypeError(f"expected comma-separated non-negative integers, got {text!r}")
     return values
+
+
+def seed_list(text: str) -> list[int]:
+    """argparse type of every list of seeds (``--seeds 0-7`` or ``0,3,5``): distinct seeds in ``[0, 2**32)``."""
+    try:
+        if "-" in text.strip("-") and "," not in text:
+            lo, hi = (int(x) for x in text.split("-"))
+            values = list(range(lo, hi + 1)) if 0 <= lo <= hi <= MAX_SEED and hi - lo < 4096 else []
+        else:
+            values = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        values = []
+    if not values or min(values) < 0 or max(values) > MAX_SEED or len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"--seeds must be distinct integers in [0, 2**32), e.g. 0-7 or 0,3,5; got {text!r}")
+    return values
+
+
+def width_height(option: str, lo: int, hi: int, even: bool = False):
+    """argparse type of an image size ``WIDTHxHEIGHT`` (``1280x720``): each in ``[lo, hi]``, even
+    numbers where ``even``; ``option`` names the flag in the error."""
+    def parse(text: str) -> tuple[int, int]:
+        try:
+            w, h = (int(v) for v in text.lower().split("x"))
+        except ValueError:
+            w = h = 0
+        if not (lo <= w <= hi and lo <= h <= hi) or (even and (w % 2 or h % 2)):
+            bounds = f"even numbers {lo}..{hi}" if even else f"{lo}..{hi} pixels each"
+            raise argparse.ArgumentTypeError(f"{option} must be WIDTHxHEIGHT, {bounds}, got {text!r}")
+        return w, h
+    return parse
 
 
 def seed_type(what: str = "a seed"):
@@ -237,8 +269,6 @@ def configured(args, base):
 def command(module: str, args) -> str:
     """The command that ran, as a result records it: ``python -m <module> ...`` with the parsed
     ``args``' arguments, every absolute path in its portable form (:func:`xuav_jax.files.portable_command`)."""
-    from xuav_jax.files import portable_command
-
     return portable_command(module, getattr(args, "command_line", sys.argv[1:]))
 
 
@@ -251,8 +281,6 @@ def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentPars
     except SystemExit as e:  # --help (0) or OneLineParser.error (2), already printed
         return int(e.code or 0)
     args.command_line = argv
-    from xuav_jax.signals import Stopper
-
     try:
         with Stopper():  # SIGINT/SIGTERM: one line, exit 130/143, at once (xuav_jax.signals)
             return run(args)

@@ -1,7 +1,7 @@
 """The persistent compilation cache of every command: XLA programs kept on disk, so the second
 run of a command loads what the first compiled.
 
-Where: ``$XUAV_JAX_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/xuav_jax/jax`` (``~/.cache/xuav_jax/jax``
+Where: ``$XUAV_JAX_CACHE_DIR`` (else JAX's own ``$JAX_COMPILATION_CACHE_DIR``) if set, else ``$XDG_CACHE_HOME/xuav_jax/jax`` (``~/.cache/xuav_jax/jax``
 where ``XDG_CACHE_HOME`` is unset or not an absolute path), in a subfolder per CPU (its model
 and instruction-set extensions: XLA:CPU compiles for the host, so a home folder shared by two
 machines never hands one the other's code).  ``XUAV_JAX_NO_CACHE=1`` turns it off.  Every
@@ -61,8 +61,8 @@ def folder(environ=None) -> Path | None:
     env = os.environ if environ is None else environ
     if env.get(OFF_VARIABLE, "").strip() not in ("", "0"):
         return None
-    if env.get(FOLDER_VARIABLE):
-        base = Path(env[FOLDER_VARIABLE]).expanduser()
+    if env.get(FOLDER_VARIABLE) or env.get("JAX_COMPILATION_CACHE_DIR"):
+        base = Path(env.get(FOLDER_VARIABLE) or env["JAX_COMPILATION_CACHE_DIR"]).expanduser()
     else:
         xdg = env.get("XDG_CACHE_HOME", "")
         base = (Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache") / "xuav_jax" / "jax"

@@ -12,12 +12,14 @@ code ``tree.replace(config, "env.reward.alpha1", 40)``; on any command line that
 or trains, ``--set env.reward.alpha1=40`` or ``--env.reward.alpha1 40`` (``--alpha1 40`` where
 the last name is unique in the tree; :func:`xuav_jax.cli.add_config_arguments`).  Presets are values of the
 tree (Playground's ``default_config()`` plus overrides): ``cpu`` for this project's 2-core
-machines, ``gpu`` for one H100.  :func:`validate` checks every value once.
+machines, ``gpu`` for one H100.  :func:`xuav_jax.tree.validate` checks every value once.
 """
 
 from __future__ import annotations
 
 import dataclasses
+
+import jax
 
 from xuav_jax import tree
 from xuav_jax.sac.config import SACConfig, TrainConfig
@@ -63,9 +65,9 @@ _RECIPE = Config(
 )
 """The training recipe: 16 envs, 2 SAC updates of batch 256 per iteration, critics without
 LayerNorm, nine suburban layouts, a fifth of the episodes started at rest near the goal,
-720k env steps (about 11 minutes on 2 CPU cores; the budget was 1.2M until 2026-12-18); every 120k steps the deterministic policy flies 300 episodes spread over
-suburban validation layouts 4-6 (tiled, each episode in a random one) and the best one ships (docs/results.md: how each choice was
-measured)."""
+720k env steps (about 11 minutes on 2 CPU cores); every 120k steps the deterministic policy flies
+300 episodes spread over suburban validation layouts 4-6 (tiled, each episode in a random one) and
+the best one ships (docs/results.md: how each choice was measured)."""
 
 _GPU = tree.replace(_RECIPE, {
     "train.num_envs": 1024,
@@ -91,7 +93,7 @@ _WIND = {
     "env.depth_noise.range_noise": 0.0033,
     "env.depth_noise.dropout": 0.02,
 }
-"""Training for wind (issue 25): half the episodes in calm air with a noiseless camera, the other
+"""Training for wind: half the episodes in calm air with a noiseless camera, the other
 half in a mean wind drawn from 0-8 m/s towards a random direction with gusts of 1.2 m/s (the
 robustness sweep's gusts at 6 m/s) and ZED 2-like depth noise; the validation flights that pick
 the policy fly the same mixture.  Fixed before any of its numbers were seen."""
@@ -111,8 +113,6 @@ PRESETS: dict[str, Config] = {
 
 def default_preset_name() -> str:
     """``cpu`` on the CPU backend, else ``gpu``."""
-    import jax
-
     return "cpu" if jax.default_backend() == "cpu" else "gpu"
 
 
@@ -123,17 +123,6 @@ def preset(name: str) -> Config:
     return PRESETS[name]
 
 
-def validate(config: Config) -> Config:
-    """``config`` if every value can make a run, else ``ConfigError`` naming the first that cannot."""
-    tree.validate(config)
-    return config
-
-
 def from_dict(data: dict) -> Config:
     """The config a run folder or policy card recorded (``tree.to_dict``)."""
     return tree.from_dict(Config, data)
-
-
-def to_dict(config: Config) -> dict:
-    """JSON-ready nested dict."""
-    return tree.to_dict(config)

@@ -3,7 +3,7 @@
 ``fingerprint()`` is a small dict a policy card or results file can record: CPU model, the ISA
 extensions XLA:CPU can use, logical CPUs usable by this process, jax/jaxlib versions, backend
 and ``XLA_FLAGS``.  It reads ``/proc/cpuinfo`` (Linux; elsewhere the fields are ``None``) and
-imports jax only for the version and backend fields (``backend=False`` skips initialising it).
+reads jax for the version and backend fields (``backend=False`` leaves the backend uninitialised).
 
 ``pin_cpu_numerics(env)`` adds the XLA flags measured in experiments/results/repro_cpu.md to
 ``env["XLA_FLAGS"]`` (default ``os.environ``), keeping every flag already there and never
@@ -17,6 +17,10 @@ from __future__ import annotations
 import os
 import platform
 import re
+from importlib import metadata
+
+import jax
+import jaxlib
 
 ISA_FLAGS = (
     "sse4_2", "avx", "avx2", "fma", "f16c", "avx512f", "avx512dq", "avx512cd", "avx512bw", "avx512vl",
@@ -42,8 +46,6 @@ PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "numpy")
 
 
 def _version(name: str) -> str | None:
-    from importlib import metadata
-
     try:
         return metadata.version(name)
     except metadata.PackageNotFoundError:
@@ -82,14 +84,8 @@ def fingerprint(backend: bool = True) -> dict:
     """
     model, flags = cpuinfo()
     have = set(flags or ())
-    try:
-        import jax
-        import jaxlib
-
-        versions = {"jax": jax.__version__, "jaxlib": jaxlib.__version__}
-        default_backend = jax.default_backend() if backend else None
-    except ImportError:
-        versions, default_backend = {"jax": None, "jaxlib": None}, None
+    versions = {"jax": jax.__version__, "jaxlib": jaxlib.__version__}
+    default_backend = jax.default_backend() if backend else None
     return {
         "cpu_model": model or platform.processor() or None,
         "machine": platform.machine(),

@@ -125,7 +125,7 @@ def _finished_run(run: Path) -> tuple[dict, dict]:
 def ship(run: Path, trained_by: str, commit: str | None = None, target: Path | None = None, preset: str = "cpu") -> dict:
     """Copy ``run``'s policy to the shipped policy (``target``, default the package's) with its card,
     once :func:`_finished_run` has checked it and the target is writable."""
-    from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
 
     result, card = _finished_run(run)
     target = Path(target or default_policy())
@@ -175,7 +175,7 @@ def build_parser() -> cli.OneLineParser:
     cli.add_config_arguments(t, cfg.Config(), own=TABLE_OWN)
     r = sub.add_parser("seeds", help="a recipe as a distribution: train seeds in one program, every Table I row for each")
     r.add_argument("--preset", default="cpu", help="the recipe: a preset of xuav_jax.config (cpu, gpu; default cpu)")
-    r.add_argument("--seeds", type=seeds_arg, default=list(range(8)), help="training seeds, e.g. 0-7 (default) or 0,3,5")
+    r.add_argument("--seeds", type=cli.seed_list, default=list(range(8)), help="training seeds, e.g. 0-7 (default) or 0,3,5")
     r.add_argument("--episodes", type=cli.episodes, default=100, help="episodes per Table I row (default 100)")
     r.add_argument("--rows", choices=("all", "committed"), default="all",
                    help="Table I rows to score: all eight (default) or the two committed scenes (a quick look)")
@@ -188,18 +188,6 @@ def build_parser() -> cli.OneLineParser:
     e.add_argument("--onnx", required=True, metavar="PATH", help="the .onnx file to write")
     e.add_argument("--policy", default=None, metavar="PATH", help="policy .msgpack with its card (default: the shipped one)")
     return p
-
-
-def seeds_arg(text: str) -> list[int]:
-    """argparse type of --seeds (0-7 or 0,3,5): the seeds, or one line naming the problem."""
-    import argparse
-
-    from xuav_jax.flight.seeds import parse_seeds
-
-    try:
-        return parse_seeds(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def run_seeds(args) -> int:
@@ -279,7 +267,7 @@ def run(args) -> int:
         return 0
     from xuav_jax.config import Config
     from xuav_jax.flight.table import format_table
-    from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
 
     env = cli.configured(args, Config()).env
     record = args.checkpoint is None and not args.overrides  # the card records the shipped policy's own table

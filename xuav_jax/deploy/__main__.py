@@ -37,16 +37,6 @@ from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METH
 OWN = {"env.scene": "the recording (--replay) or --scenes (--check)", "env.scene_seed": "the recording (--replay)"}
 
 
-def _resolution(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        w = h = 0
-    if w < 5 or h < 5 or w > 16384 or h > 16384:
-        raise argparse.ArgumentTypeError(f"--resolution must be WIDTHxHEIGHT, 5..16384 pixels each, got {text!r}")
-    return w, h
-
-
 def _numbers(count: int, what: str):
     def parse(text: str) -> list[float]:
         import math
@@ -70,7 +60,7 @@ def build_parser() -> OneLineParser:
     mode.add_argument("--check", action="store_true", help="measure rendered-image features against the env's exact camera")
     mode.add_argument("--image", metavar="FILE.npy", help="one depth image (float metres) to fly on")
     p.add_argument("--out", default=None, help="write the figures (--replay, --check) to this JSON file")
-    p.add_argument("--resolution", type=_resolution, default=(1280, 720), metavar="WxH",
+    p.add_argument("--resolution", type=cli.width_height("--resolution", 5, 16384), default=(1280, 720), metavar="WxH",
                    help="the depth camera's image size (default 1280x720, spanning the env camera's field of view)")
     p.add_argument("--intrinsics", type=_numbers(4, "--intrinsics"), default=None, metavar="FX,FY,CX,CY",
                    help="pinhole intrinsics in pixels (default: a centred camera spanning the env's field of view)")

@@ -6,7 +6,7 @@ depth image (:class:`~xuav_jax.deploy.render.DepthRenderer`, 1280 x 720 at 110 x
 default), :class:`~xuav_jax.deploy.DepthGrid` turns it into the depth features (25 for the 5 x 5 grid), and each is
 compared with the env's exact camera at the same pose (:func:`xuav_jax.sim.depth.grid_features`).
 A cell's error is ``|min(d_image, 20) - min(d_env, 20)|`` in metres (a vacant cell counts as
-20 m: the feature difference times 20).  The bars (issue 26 item 5): within 0.1 m in at least
+20 m: the feature difference times 20).  The bars: within 0.1 m in at least
 99% of cells, and no cell whose exact depth is under 10 m read vacant.  The env's features at
 each pose are also checked against the recorded observation (they are the same function).
 """

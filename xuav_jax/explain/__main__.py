@@ -78,7 +78,7 @@ def _run(args) -> int:
     from xuav_jax.explain import distinguishable_windows, explain_window, nearest_windows
     from xuav_jax.explain.attribution import get_method, make_attribution
     from xuav_jax.flight import policy
-    from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
     from xuav_jax.config import Config
     from xuav_jax.sim.env import EnvConfig
 

@@ -46,7 +46,7 @@ def check_layout(rec: dict, want: features.FeatureLayout, path) -> None:
 
 def write(path, rec: dict, **meta) -> None:
     """Write the arrays of :func:`xuav_jax.sim.rollout.run_episodes` (``record=True``) plus ``meta`` atomically."""
-    from xuav_jax.sac.checkpoint import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
     from xuav_jax.sim.env import OUTCOMES
 
     buf = io.BytesIO()

@@ -27,21 +27,6 @@ from xuav_jax.scenes.splits import PAPER, TABLE_ROWS
 FORMAT = "xuav_jax.recipe/1"
 
 
-def parse_seeds(text: str) -> list[int]:
-    """``0-7`` or ``0,3,5``; ``ValueError`` (one line) unless distinct seeds in ``[0, 2**32)``."""
-    try:
-        if "-" in text.strip("-") and "," not in text:
-            lo, hi = (int(x) for x in text.split("-"))
-            values = list(range(lo, hi + 1)) if 0 <= lo <= hi < 2**32 and hi - lo < 4096 else []
-        else:
-            values = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        values = []
-    if not values or min(values) < 0 or max(values) >= 2**32 or len(set(values)) != len(values):
-        raise ValueError(f"--seeds must be distinct integers in [0, 2**32), e.g. 0-7 or 0,3,5; got {text!r}")
-    return values
-
-
 def summary(seeds: list[dict]) -> list[dict]:
     """Per row: min, median, mean success over the seeds and how many meet the paper's number."""
     out = []
@@ -104,7 +89,8 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
     """Train ``seeds`` of ``config`` in one program in ``run_dir``, score the Table I ``rows``, write ``out``.*."""
     import jax
 
-    from xuav_jax.sac.checkpoint import atomic_write_bytes, load_policy_params
+    from xuav_jax.files import atomic_write_bytes
+    from xuav_jax.sac.checkpoint import load_policy_params
     from xuav_jax.sac.loop import make_environments, run_training
     from xuav_jax.sac.selection import success_rates
     from xuav_jax.sim.env import EnvConfig, make_env

@@ -12,12 +12,11 @@
   (MuJoCo's offscreen renderer, EGL or OSMesa).
 
 Every output is written to a temporary file beside it and moved into place
-(:func:`atomic_write_bytes`), so an interrupted run leaves the old file or none, never half
+(:func:`xuav_jax.files.atomic_write_bytes`), so an interrupted run leaves the old file or none, never half
 of one.
 """
 
 from __future__ import annotations
 
-from xuav_jax.files import atomic_write_bytes  # noqa: F401  (re-exported: the report's writers import it from here)
 
 

@@ -32,16 +32,6 @@ OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
 """the env fields this command's own options (or its recording) set"""
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        w = h = 0
-    if not (16 <= w <= 4096 and 16 <= h <= 4096) or w % 2 or h % 2:
-        raise argparse.ArgumentTypeError(f"--video-size must be WIDTHxHEIGHT, even numbers 16..4096, got {text!r}")
-    return w, h
-
-
 def build_parser() -> argparse.ArgumentParser:
     from xuav_jax.config import Config
 
@@ -66,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--glb", default=None, metavar="PATH", help="also write the obstacles and flights as a glTF binary")
     p.add_argument("--video", nargs="?", const="", default=None, metavar="PATH",
                    help="also render flight --episode to MP4 (default runs/report/<scene>/episode<k>.mp4)")
-    p.add_argument("--video-size", type=_size, default=(640, 360), metavar="WxH", help="video frame size (default 640x360)")
+    p.add_argument("--video-size", type=cli.width_height("--video-size", 16, 4096, even=True), default=(640, 360), metavar="WxH", help="video frame size (default 640x360)")
     p.add_argument("--video-steps", type=cli.integer(1, None, "--video-steps"), default=None, metavar="N",
                    help="render only the first N steps of the flight")
     p.add_argument("--gl", default="egl,osmesa", help="offscreen OpenGL backends to try for --video, in order")
@@ -139,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     from xuav_jax.config import Config
-    from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
     from xuav_jax.sim.env import EnvConfig
 
     env_config = cli.configured(args, Config(env=EnvConfig(scene=args.scene))).env  # a bad override: before any work

@@ -24,7 +24,7 @@ import numpy as np
 from flax import serialization
 
 from xuav_jax.errors import UserError
-from xuav_jax.files import atomic_write_bytes  # noqa: F401  (re-exported: callers import it from here)
+from xuav_jax.files import atomic_write_bytes
 from xuav_jax.sac.networks import actor_from_params, policy_apply
 from xuav_jax.sim.features import FeatureLayout
 from xuav_jax.tree import to_dict

@@ -8,21 +8,25 @@ settings it reads: the camera, the goal distance and the goal table (``--set env
 
 from __future__ import annotations
 
-
 import sys
 
+import numpy as np
+
 from xuav_jax import cli
+from xuav_jax._quiet import mujoco
+from xuav_jax.config import Config
 from xuav_jax.files import atomic_write_bytes
 from xuav_jax.scenes import SCENE_KINDS, generate, scene_xml
-from xuav_jax.scenes.loading import SceneError
+from xuav_jax.scenes.layout import WORKSPACE_HALF
+from xuav_jax.scenes.loading import SceneError, load_model
+from xuav_jax.sim import depth, starts
+from xuav_jax.sim.env import EnvConfig
 
 CHECK_READS = ("env.camera.", "env.goal_distance", "env.goal_table")
 """the env settings --check reads, and so the ones it can be given"""
 
 
 def build_parser() -> cli.OneLineParser:
-    from xuav_jax.config import Config
-
     p = cli.OneLineParser(prog="python -m xuav_jax.scenes",
                           description="Generate a procedural scene as MJCF. The same kind and seed always give the same file.")
     p.add_argument("--kind", choices=SCENE_KINDS, help="scene kind (required unless --check)")
@@ -34,8 +38,6 @@ def build_parser() -> cli.OneLineParser:
 
 
 def run(args) -> int:
-    from xuav_jax.config import Config
-
     env = cli.configured(args, Config()).env
     if args.check:
         return check(args.check, env)
@@ -59,14 +61,6 @@ def run(args) -> int:
 def check(path: str, env=None) -> int:
     """Load ``path`` as the env of ``env`` (an ``EnvConfig``; default: the defaults) would; report
     obstacles, clear goal bearings and casting sizes."""
-    import numpy as np
-
-    from xuav_jax._quiet import mujoco
-    from xuav_jax.scenes.layout import WORKSPACE_HALF
-    from xuav_jax.scenes.loading import load_model
-    from xuav_jax.sim import depth, starts
-    from xuav_jax.sim.env import EnvConfig
-
     env = env or EnvConfig()
     model = load_model(path=path)
     obstacles = depth.obstacle_arrays(model)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from xuav_jax._quiet import mujoco
 from xuav_jax.errors import UserError
+from xuav_jax.scenes import scene_xml, tiled_scene_xml
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 
@@ -31,8 +32,6 @@ def scene_path(kind: str) -> Path:
 
 def load_model(scene: str = "suburban", scene_seed: int | None = None, path: str | os.PathLike | None = None):
     """MuJoCo model of a scene: the committed one, a generated seed, or an MJCF file."""
-    from xuav_jax.scenes import scene_xml
-
     if path is None and scene not in SCENE_KINDS:
         raise SceneError(f"unknown scene {scene!r}; valid scenes: {', '.join(SCENE_KINDS)}")
     try:
@@ -52,8 +51,6 @@ def load_model(scene: str = "suburban", scene_seed: int | None = None, path: str
 
 def load_tiled_model(kind: str, seeds):
     """MuJoCo model of the generated layouts ``seeds`` of ``kind`` side by side, and their centres (n, 2)."""
-    from xuav_jax.scenes import tiled_scene_xml
-
     if kind not in SCENE_KINDS:
         raise SceneError(f"unknown scene {kind!r}; valid scenes: {', '.join(SCENE_KINDS)}")
     seeds = [int(x) for x in seeds]
