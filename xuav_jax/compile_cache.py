@@ -137,7 +137,10 @@ def enable(path: str | os.PathLike | None = None) -> Path | None:
     now on; the folder used, or None when the cache is off or the folder cannot be made or
     written (the command then compiles as without a cache).  Every command calls it before its
     first computation (``xuav_jax/__init__.py``)."""
-    path = folder() if path is None else Path(path)
+    try:
+        path = folder() if path is None else Path(path)
+    except RuntimeError:  # no home folder to put it in
+        return None
     if path is None:
         return None
     try:
