@@ -18,7 +18,7 @@ import typing
 from pathlib import Path
 from typing import Callable, NamedTuple, Sequence
 
-from xuav_jax import tree
+from xuav_jax import files, tree
 from xuav_jax.errors import UsageError, UserError  # noqa: F401  (UsageError: the commands raise it from here)
 
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed
@@ -105,6 +105,7 @@ def writable_folder(path, what: str | None = None) -> Path:
     removed at once): call it before the work, make the folder when the first file is written."""
     path = Path(path)
     name = what or str(path)
+    files.check_name(path, name)
     base = _nearest_existing(path)
     if not base.is_dir():
         raise UsageError(f"cannot write to {name}: {base} is not a folder")
@@ -114,6 +115,7 @@ def writable_folder(path, what: str | None = None) -> Path:
         os.unlink(probe)
     except OSError as e:
         raise UsageError(f"cannot write to {name}: {base} is not writable ({e.strerror or e})") from None
+    files.check_free_space(base, what=name)
     return path
 
 
@@ -123,6 +125,8 @@ def writable_file(path, what: str | None = None) -> Path:
     name = what or str(path)
     if path.is_dir():
         raise UsageError(f"cannot write {name}: it is a folder")
+    files.check_name(path, name)
+    files.check_replaceable(path, name)
     try:
         writable_folder(path.parent, name)
     except UsageError as e:
@@ -137,7 +141,7 @@ def remove_stale_temps(*outputs) -> None:
     for out in outputs:
         out = Path(out)
         if out.parent.is_dir():
-            for stale in out.parent.glob(f".{glob.escape(out.name)}.*.tmp*"):
+            for stale in out.parent.glob(f"{glob.escape(files.temp_prefix(out.name))}*.tmp*"):
                 try:
                     stale.unlink()
                 except OSError:
@@ -254,8 +258,35 @@ def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentPars
     from xuav_jax.signals import Stopper
 
     try:
-        with Stopper():  # SIGINT/SIGTERM: one line, exit 130/143, at once (xuav_jax.signals)
+        with Stopper():  # SIGINT/SIGTERM/SIGHUP/SIGQUIT: one line, exit 128 + signal, at once (xuav_jax.signals)
+            check_backend()
             return run(args)
     except UserError as e:
         print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
+    except RuntimeError as e:  # JAX's refusal of a backend it cannot start (JAX_PLATFORMS, a lost device)
+        if "Unable to initialize backend" not in str(e):
+            raise
+        print(f"error: {_backend_line(str(e))}", file=sys.stderr)
+        return 2
+
+
+def _backend_line(message: str) -> str:
+    first = " ".join(message.split("(set JAX_PLATFORMS")[0].split())
+    return (f"JAX cannot start the backend {os.environ.get('JAX_PLATFORMS') or ''!r}: {first[:300]}; "
+            "unset JAX_PLATFORMS or name an installed backend (cpu)")
+
+
+def check_backend() -> None:
+    """``UsageError`` when ``JAX_PLATFORMS`` names a backend JAX cannot start here.  Skipped for a
+    run of several processes (JAX must not start a backend before ``jax.distributed.initialize``)."""
+    if not os.environ.get("JAX_PLATFORMS") or os.environ.get("JAX_COORDINATOR_ADDRESS") or "--coordinator-address" in " ".join(sys.argv):
+        return
+    import jax
+
+    try:
+        jax.devices()
+    except RuntimeError as e:
+        raise UsageError(_backend_line(str(e))) from None
+    except AssertionError:  # JAX's own assertion when no backend of the list could start (a 'cuda' without its plugin)
+        raise UsageError(_backend_line("no backend of the list could start")) from None

@@ -3,16 +3,36 @@
 ``atomic_write_bytes`` writes to a temporary file in the target's folder (``.<name>.*.tmp``),
 fsyncs it, gives it the usual mode (``0o666`` less the umask, 0644 by default) and
 ``os.replace``s it over the target, so a kill at any moment leaves the previous file or none.
-A kill between the write and the replace leaves the temp file, which each command removes on
-its next start.
+A signal (:mod:`xuav_jax.signals`) waits for the write in progress, so no temp file is left;
+a SIGKILL between the write and the replace leaves one, which each command removes on its
+next start.  The writer makes the target's missing folders (and removes them again if the
+write fails), refuses to replace anything but a regular file (a device node, a folder, a
+dangling link), and turns what the file system refuses (a full disk, a name longer than it
+allows, a read-only folder) into an :class:`OutputError`: one line.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import shutil
+import stat
 import tempfile
 from pathlib import Path
+
+from xuav_jax.errors import UserError
+
+NAME_MAX = 255
+"""the longest file name (bytes) the writers accept: ext4's, XFS's, btrfs's and APFS's limit"""
+TEMP_NAME_CHARS = 200
+"""how much of a target's name its temp file's name keeps, so ``.<name>.XXXXXXXX.tmp`` fits NAME_MAX"""
+MIN_FREE_BYTES = 1 << 20
+"""the free space below which a folder counts as full before anything is written (1 MiB)"""
+
+
+class OutputError(UserError):
+    """An output the file system refuses or that must not be replaced (one line naming it)."""
 
 
 def _umask() -> int:
@@ -21,14 +41,76 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+def temp_prefix(name: str) -> str:
+    """The start of the temp file names of a write of ``name``: ``.<name>.`` (the name cut to
+    :data:`TEMP_NAME_CHARS` characters, so the temp name stays within :data:`NAME_MAX`)."""
+    return f".{name[:TEMP_NAME_CHARS]}."
+
+
+def check_name(path: str | os.PathLike, what: str | None = None) -> Path:
+    """``path`` unless one of its names is longer than :data:`NAME_MAX` bytes (``OutputError``)."""
+    path = Path(path)
+    for part in path.parts:
+        if len(os.fsencode(part)) > NAME_MAX:
+            raise OutputError(f"cannot write {what or path}: the name {part[:24]}... is {len(os.fsencode(part))} bytes, "
+                              f"longer than the {NAME_MAX} a file system allows")
+    return path
+
+
+def check_replaceable(path: str | os.PathLike, what: str | None = None) -> Path:
+    """``path`` if it is new or a regular file (or a link to one); else ``OutputError``: a writer
+    never replaces a device node, a folder, a socket or a dangling link."""
+    path = Path(path)
+    if os.path.lexists(path):
+        try:
+            mode = os.stat(path).st_mode
+        except OSError:
+            raise OutputError(f"cannot write {what or path}: it is a link to nothing; remove it or choose another path") from None
+        if not stat.S_ISREG(mode):
+            kind = "a folder" if stat.S_ISDIR(mode) else "not a regular file (a device, pipe or socket)"
+            raise OutputError(f"cannot write {what or path}: it is {kind}; a writer replaces only regular files")
+    return path
+
+
+def check_free_space(folder: str | os.PathLike, need: int = MIN_FREE_BYTES, what: str | None = None) -> None:
+    """``OutputError`` unless the file system holding ``folder`` (or its nearest existing parent)
+    has ``need`` bytes free."""
+    base = Path(os.path.abspath(folder))
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    try:
+        free = shutil.disk_usage(base).free
+    except OSError:
+        return  # no answer (an odd file system): the write itself will say
+    if free < need:
+        raise OutputError(f"cannot write {what or folder}: the disk holding {base} has {_size(free)} free, "
+                          f"{_size(need)} needed; free some space")
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n:,} bytes"
+
+
+def refusal(e: OSError, path, what: str | None = None) -> OutputError:
+    """The one line of an ``OSError`` writing ``path``."""
+    name = what or str(path)
+    why = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is used up",
+           errno.ENAMETOOLONG: "a name is longer than the file system allows", errno.EROFS: "the file system is read-only",
+           errno.EACCES: "permission denied", errno.EPERM: "permission denied"}.get(e.errno, e.strerror or str(e))
+    return OutputError(f"cannot write {name}: {why}")
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, keep_previous: str | os.PathLike | None = None) -> None:
     """Write ``data`` to ``path`` via a fsynced temp file (mode 0o666 & ~umask) and ``os.replace``;
-    a SIGINT/SIGTERM during the write stops the command once it is done (:mod:`xuav_jax.signals`)."""
+    a SIGINT/SIGTERM/SIGHUP/SIGQUIT during the write stops the command once it is done
+    (:mod:`xuav_jax.signals`).  ``keep_previous``: the file that ``path``'s current content
+    becomes (a hard link, made once the new bytes are on disk; the one before it goes first,
+    so at most two copies and a temp file exist)."""
     from xuav_jax import signals
 
     stop = signals.active()
     with stop.lock if stop else contextlib.nullcontext():
-        _write(Path(path), data)
+        _write(Path(path), data, None if keep_previous is None else Path(keep_previous))
 
 
 def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> None:
@@ -50,19 +132,43 @@ def save_image(image, path: str | os.PathLike) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def _write(path: Path, data: bytes, previous: Path | None = None) -> None:
+    check_name(path)
+    check_replaceable(path)
+    made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
+    tmp = None
     try:
+        if made:
+            path.parent.mkdir(parents=True)
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
+        if previous is not None and path.is_file():
+            previous.unlink(missing_ok=True)
+            try:
+                os.link(path, previous)
+            except OSError:  # no hard links here: the previous file is moved aside instead
+                os.replace(path, previous)
         os.replace(tmp, path)
+    except OSError as e:
+        _clean(tmp, made)
+        raise refusal(e, path) from None
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _clean(tmp, made)
         raise
+
+
+def _clean(tmp, made: list[Path]) -> None:
+    """Remove a failed write's temp file and the folders it made (innermost first)."""
+    with contextlib.suppress(OSError):
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+    for folder in made:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 # ----------------------------------------------------------------------------- names a result records

@@ -203,62 +203,35 @@ def seeds_arg(text: str) -> list[int]:
 
 
 def run_seeds(args) -> int:
-    """``release seeds``: every value checked, then :func:`xuav_jax.flight.seeds.run_seeds`."""
+    """``release seeds``: parse -> :class:`xuav_jax.sac.run.Run` (every check, the lock) -> :func:`xuav_jax.flight.seeds.run_seeds`."""
     from xuav_jax import config as cfg
     from xuav_jax import tree
     from xuav_jax.flight.seeds import markdown
     from xuav_jax.flight.seeds import run_seeds as train_and_score
-    from xuav_jax.sac.replay import check_replay_fits
+    from xuav_jax.sac.loop import Interrupted, NonFiniteError
+    from xuav_jax.sac.run import Run
+    from xuav_jax.signals import exit_status
 
     config = cli.configured(args, cfg.preset(args.preset))
     if not any(o.split("=")[0].strip() == "train.time_budget_s" for o in args.overrides):
         # the preset's wall-clock cap is sized for one seed; the seeds run the step budget
         config = tree.replace(config, "train.time_budget_s", 0.0)
-    name = args.name or f"seeds-{args.preset}"
-    if not name or name in (".", "..") or "/" in name or name.startswith("."):
-        raise cli.UsageError(f"--name {name!r} must be a plain folder name inside --runs-dir (no '/', not starting with '.')")
-    run_dir = Path(args.runs_dir) / name
+    run = Run(args.runs_dir, args.name or f"seeds-{args.preset}")
     out = Path(args.out or Path("results") / f"seeds_{args.preset}_recipe")
-    from xuav_jax.sim.features import NUM_ACTIONS
-
-    check_replay_fits(config.train.replay_capacity, len(args.seeds), config.env.camera.layout.num_features, NUM_ACTIONS)
-    cli.writable_folder(run_dir)
-    cli.writable_folder(out.parent)
-    resume = (run_dir / "checkpoint.msgpack").is_file()
-    if resume:
-        from xuav_jax.sac.checkpoint import read_checkpoint_meta
-
-        meta = read_checkpoint_meta(run_dir / "checkpoint.msgpack")
-        if meta.get("seeds") != args.seeds or _program(meta.get("config", {})) != _program(tree.to_dict(config)):
-            raise cli.UsageError(f"{run_dir} holds another run (seeds {meta.get('seeds')}, or another recipe); "
-                                 "choose another --name or delete it")
-        print(f"resuming {run_dir} at env step {meta['env_steps']:,}", flush=True)
+    cli.writable_file(out.with_suffix(".json"))
     command = cli.command("xuav_jax.release", args)
-
     rows = TABLE_ROWS if args.rows == "all" else tuple(r for r in TABLE_ROWS if r[1] is None)
-    from xuav_jax.sac.loop import Interrupted, NonFiniteError
-
     try:
-        result = train_and_score(config, args.preset, args.overrides, args.seeds, args.episodes, run_dir, out, command, resume,
+        result = train_and_score(config, args.preset, args.overrides, args.seeds, args.episodes, run, out, command,
                                  rows=rows, log=lambda line: print(line, flush=True))
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     except Interrupted as e:
         print(f"\n{e}; the same command resumes it (it ends with the policies of the uninterrupted run)", file=sys.stderr)
-        from xuav_jax.signals import exit_status
-
         return exit_status(e.signum)
     print(markdown(result))
     return 0
-
-
-def _program(config: dict) -> dict:
-    """A run's config without its wall-clock cap, which may change between a run and its resume."""
-    import json as _json
-
-    config = _json.loads(_json.dumps(config))
-    return {**config, "train": {k: v for k, v in config.get("train", {}).items() if k != "time_budget_s"}}
 
 
 def run(args) -> int:

@@ -1,5 +1,10 @@
-"""SIGINT and SIGTERM at any moment of a command: one line, exit status 130 / 143, nothing
-half-written, within a second.
+"""SIGINT, SIGTERM, SIGHUP and SIGQUIT at any moment of a command: one line, exit status 128 +
+the signal (130, 143, 129, 131), nothing half-written, within a second.
+
+SIGHUP (the terminal closed, an ssh session dropped) and SIGQUIT (Ctrl-\\) are stops like
+SIGTERM: a training run checkpoints and exits.  SIGQUIT therefore dumps no core or stacks; a
+stack dump on demand is ``faulthandler``'s job (``python -X faulthandler`` with SIGABRT), not
+the job of a key a user may press to stop a run.
 
 Python runs a signal handler only once the main thread is back in the interpreter, so a Ctrl-C
 during an XLA compilation (tens of seconds in C++) would be held until the compilation ends.
@@ -26,7 +31,7 @@ import signal
 import sys
 import threading
 
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 _active: list["Stopper"] = []
 
 
@@ -44,12 +49,12 @@ def name(signum: int | None) -> str:
 
 
 def exit_status(signum: int) -> int:
-    """The shell's status of a program stopped by ``signum``: 130 for SIGINT, 143 for SIGTERM."""
+    """The shell's status of a program stopped by ``signum``: 130 for SIGINT, 143 for SIGTERM, 129 SIGHUP, 131 SIGQUIT."""
     return 128 + int(signum)
 
 
 def stop_quietly_while_starting() -> None:
-    """SIGINT/SIGTERM from now until a :class:`Stopper` is installed: one line, exit 130 / 143."""
+    """:data:`SIGNALS` from now until a :class:`Stopper` is installed: one line, exit 128 + signal."""
     def handler(signum, _frame):
         with contextlib.suppress(Exception):
             print(f"\nstopped by {name(signum)} while starting; nothing was written", file=sys.__stderr__ or sys.stderr, flush=True)
@@ -61,7 +66,7 @@ def stop_quietly_while_starting() -> None:
 
 
 class Stopper:
-    """SIGINT/SIGTERM handling of one command (a context manager; only in the main thread)."""
+    """:data:`SIGNALS` handling of one command (a context manager; only in the main thread)."""
 
     def __init__(self, name: str = "stopped"):
         self.name = name
@@ -137,7 +142,8 @@ class Stopper:
             if self._keeping is not None:
                 if not self._told:
                     self._told = True
-                    print(f"\n{name(signum)}: {self._keeping}", file=sys.__stderr__ or sys.stderr, flush=True)
+                    with contextlib.suppress(Exception):  # after SIGHUP the terminal may be gone
+                        print(f"\n{name(signum)}: {self._keeping}", file=sys.__stderr__ or sys.stderr, flush=True)
                 continue
             self._exit(signum)
 

@@ -33,6 +33,8 @@ from xuav_jax import cli
 from xuav_jax.files import portable
 from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
+from xuav_jax.scenes.layout import WORKSPACE_HALF
+from xuav_jax.sim.features import OMEGA_MAX, V_MAX
 
 OWN = {"env.scene": "the recording (--replay) or --scenes (--check)", "env.scene_seed": "the recording (--replay)"}
 
@@ -47,7 +49,16 @@ def _resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _numbers(count: int, what: str):
+POSITION_BOUND = 2 * WORKSPACE_HALF
+"""|x|, |y| of a position or goal in metres: twice the scenes' half-width (150 m), beyond which no scene reaches"""
+ODOMETRY_BOUNDS = ((-POSITION_BOUND, POSITION_BOUND), (-POSITION_BOUND, POSITION_BOUND), (-100.0, 100.0),
+                   (0.0, 2 * V_MAX), (-2 * OMEGA_MAX, 2 * OMEGA_MAX))
+"""x, y (m), heading (rad), planar speed (m/s: twice the vehicle's 8), yaw rate (rad/s: twice its 80 deg/s)"""
+RATE_BOUNDS = (0.5, 1000.0)
+"""--rate in Hz: a frame at least every 2 s, at most 1000 a second"""
+
+
+def _numbers(count: int, what: str, bounds=None):
     def parse(text: str) -> list[float]:
         import math
 
@@ -57,8 +68,18 @@ def _numbers(count: int, what: str):
             values = []
         if len(values) != count or not all(math.isfinite(v) for v in values):
             raise argparse.ArgumentTypeError(f"{what} must be {count} comma-separated finite numbers, got {text!r}")
+        for i, (v, (lo, hi)) in enumerate(zip(values, bounds or ())):
+            if not lo <= v <= hi:
+                raise argparse.ArgumentTypeError(f"{what}: value {i + 1} ({v:g}) must be in [{lo:g}, {hi:g}]")
         return values
     return parse
+
+
+def _rate(text: str) -> float:
+    v = cli.number(0.0, "--rate", inclusive=False)(text)
+    if not RATE_BOUNDS[0] <= v <= RATE_BOUNDS[1]:
+        raise argparse.ArgumentTypeError(f"--rate must be in [{RATE_BOUNDS[0]:g}, {RATE_BOUNDS[1]:g}] Hz, got {text!r}")
+    return v
 
 
 def build_parser() -> OneLineParser:
@@ -76,17 +97,19 @@ def build_parser() -> OneLineParser:
                    help="pinhole intrinsics in pixels (default: a centred camera spanning the env's field of view)")
     p.add_argument("--kind", choices=("planar", "ray"), default="planar",
                    help="--image holds planar (z-buffer, as ZED and MuJoCo give) or ray depth")
-    p.add_argument("--goal", type=_numbers(2, "--goal"), default=None, metavar="X,Y", help="--image: the goal (m)")
-    p.add_argument("--odometry", type=_numbers(5, "--odometry"), default=None, metavar="X,Y,YAW,SPEED,YAW_RATE",
-                   help="--image: position (m), heading (rad, ccw), planar speed (m/s), yaw rate (rad/s, ccw)")
+    p.add_argument("--goal", type=_numbers(2, "--goal", ODOMETRY_BOUNDS[:2]), default=None, metavar="X,Y",
+                   help=f"--image: the goal (m, each within +-{POSITION_BOUND:g})")
+    p.add_argument("--odometry", type=_numbers(5, "--odometry", ODOMETRY_BOUNDS), default=None, metavar="X,Y,YAW,SPEED,YAW_RATE",
+                   help=f"--image: position (m, within +-{POSITION_BOUND:g}), heading (rad, ccw, within +-100), planar speed "
+                        f"(m/s, 0..{2 * V_MAX:g}), yaw rate (rad/s, ccw, within +-{2 * OMEGA_MAX:.2f})")
     p.add_argument("--episodes", type=cli.int_list, default=None,
                    help="--replay: episode indices (default 0); --check: how many episodes per scene (default 4)")
     p.add_argument("--frames", type=cli.integer(1, None, "--frames"), default=None,
                    help="--replay: at most this many frames of each episode (default: all)")
     p.add_argument("--every", type=cli.integer(1, None, "--every"), default=5, help="--check: every N-th pose (default 5)")
     p.add_argument("--scenes", default="suburban,urban", help="--check: comma-separated scenes (default suburban,urban)")
-    p.add_argument("--rate", type=cli.number(0.0, "--rate", inclusive=False), default=10.0,
-                   help="--replay: camera rate in Hz (default 10, the paper's)")
+    p.add_argument("--rate", type=_rate, default=10.0,
+                   help=f"--replay: camera rate in Hz, {RATE_BOUNDS[0]:g}..{RATE_BOUNDS[1]:g} (default 10, the paper's)")
     p.add_argument("--fast", action="store_true", help="--replay: feed frames as fast as possible, not at --rate")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the recording's, else the shipped one)")
     p.add_argument("--method", default=None, choices=tuple(METHODS),

@@ -63,6 +63,8 @@ import numpy as np
 RESULTS = Path("results")  # the project's record (the README cites it); relative to where it runs
 SCENES = ("suburban", "urban")
 WINDOW = 5
+MAX_WINDOWS_PER_SCENE = 20_000
+"""the most windows per scene the suite takes (each window's steps are re-flown; 750 by default)"""
 K_BAR = 3
 NOISE_LEVELS = (0.01, 0.05)
 XRL_NOISE_STD = 0.5  # XRL-Bench's get_normal_perturbed_inputs: N(0, (0.5 * feature std)^2)
@@ -81,6 +83,7 @@ BARS = {
 }
 
 
+from xuav_jax import cli  # noqa: E402
 from xuav_jax.cli import UsageError  # noqa: E402  (a bad argument: one line, exit status 2)
 from xuav_jax.files import atomic_write_bytes, save_figure  # noqa: E402
 
@@ -702,7 +705,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recordings name)")
     p.add_argument("--methods", nargs="+", default=list(METHODS), metavar="METHOD",
                    help=f"attribution methods ({', '.join(METHODS)}; default all)")
-    p.add_argument("--windows-per-scene", type=count(1), default=750, help="windows with an action taken per scene")
+    p.add_argument("--windows-per-scene", type=cli.integer(1, MAX_WINDOWS_PER_SCENE, "--windows-per-scene"), default=750,
+                   help=f"windows with an action taken per scene (1..{MAX_WINDOWS_PER_SCENE:,}: each re-flies its steps)")
     p.add_argument("--min-windows", type=count(1), default=1000, help="refuse to run on fewer windows in all")
     p.add_argument("--random-draws", type=count(1), default=8, help="random orders per explained action")
     p.add_argument("--timing-repeats", type=count(1), default=100, help="windows timed per method")

@@ -76,6 +76,8 @@ def read(path) -> dict:
     if missing:
         raise RecordingError(f"recording {path} has no {', '.join(missing)}; re-run python -m xuav_jax.eval")
     obs, n = rec["obs"], rec["outcome"].shape[0] if rec["outcome"].ndim == 1 else -1
+    if n == 0 or obs.size == 0:
+        raise RecordingError(f"recording {path} holds no episodes (no flight was recorded); re-run python -m xuav_jax.eval")
     try:
         grid = layout(rec)
     except (TypeError, ValueError):

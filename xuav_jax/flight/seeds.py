@@ -1,8 +1,9 @@
 """A training recipe as a distribution over seeds: every seed's policy on every Table I row.
 
 ``python -m xuav_jax.release seeds --preset cpu --seeds 0-7`` (:func:`run_seeds`) trains the
-seeds of a preset in one program (:func:`xuav_jax.sac.loop.run_training` with several seeds:
-one loop, one run folder, one checkpoint, one selection rule per seed), then flies each seed's
+seeds of a preset in one program through the front door every training uses
+(:meth:`xuav_jax.sac.run.Run.train` with several seeds: one loop, one run folder, one
+checkpoint, one selection rule per seed, the same checks and lock), then flies each seed's
 chosen policy on the rows of Table I (:data:`xuav_jax.scenes.splits.TABLE_ROWS`: the committed
 suburban and urban scenes and the unseen layouts 1-3 of each), 100 episodes per row with the
 episodes of ``python -m xuav_jax.eval`` (seed 0).  Nothing here picks a seed or a recipe: the
@@ -21,8 +22,10 @@ import statistics
 import time
 from pathlib import Path
 
-from xuav_jax.files import locate, save_figure
+from xuav_jax.files import atomic_write_bytes, locate, save_figure
+from xuav_jax.sac.run import Run
 from xuav_jax.scenes.splits import PAPER, TABLE_ROWS
+from xuav_jax.sim.features import NUM_ACTIONS
 
 FORMAT = "xuav_jax.recipe/1"
 
@@ -99,36 +102,40 @@ def plot(result: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episodes: int, run_dir: Path, out: Path,
-              command: str, resume: bool, rows=TABLE_ROWS, log=print) -> dict:
-    """Train ``seeds`` of ``config`` in one program in ``run_dir``, score the Table I ``rows``, write ``out``.*."""
+def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episodes: int, run: Run, out: Path,
+              command: str, rows=TABLE_ROWS, log=print) -> dict:
+    """Train ``seeds`` of ``config`` in one program in ``run``'s folder (resumed where it holds
+    this recipe's checkpoint; :meth:`xuav_jax.sac.run.Run.train` checks and locks it), score the
+    Table I ``rows``, write ``out``.*."""
     import jax
 
-    from xuav_jax.sac.checkpoint import atomic_write_bytes, load_policy_params
-    from xuav_jax.sac.loop import make_environments, run_training
+    from xuav_jax.sac.checkpoint import load_policy_params
     from xuav_jax.sac.selection import success_rates
     from xuav_jax.sim.env import EnvConfig, make_env
 
     device = jax.devices()[0]
     t0 = time.perf_counter()
-    env, select_env, selection_name = make_environments(config.env.scene, config)
-    log(f"training {len(seeds)} seeds of the {preset} recipe in one program on {device.device_kind}: "
-        f"{config.train.total_env_steps:,} env steps each; files in {run_dir}/")
+
+    def opening(resuming: bool, meta) -> None:
+        if resuming:
+            log(f"resuming {run.dir} at env step {meta['env_steps']:,}")
+        log(f"training {len(seeds)} seeds of the {preset} recipe in one program on {device.device_kind}: "
+            f"{config.train.total_env_steps:,} env steps each; files in {run.dir}/")
 
     def progress(rows, points):
         if points:
             log(f"[{rows[0]['env_steps']:,} steps, {time.perf_counter() - t0:.0f} s] validation: "
                 + " ".join(f"{100 * p['success_rate']:.1f}" for p in points))
 
-    trained = run_training(env, config, run_dir, env_name=config.env.scene, seeds=seeds, select_env=select_env,
-                           selection_name=selection_name, resume=resume, progress_fn=progress, command=command)
+    trained = run.train(config, env_name=config.env.scene, seeds=seeds, resume=None, progress_fn=progress, command=command,
+                        before_training=opening)
     per_seed = trained["per_seed"] if len(seeds) > 1 else [trained]
     train_s = time.perf_counter() - t0
     if trained["env_steps"] < config.train.total_env_steps:
         log(f"training stopped by the wall-clock cap (train.time_budget_s) at {trained['env_steps']:,} of "
             f"{config.train.total_env_steps:,} env steps: the table is of those policies, not of the recipe")
-    stacked = [load_policy_params(locate(r["run_dir"]) / "policy", action_size=env.action_size,
-                                  layout=env.layout)[0] for r in per_seed]
+    stacked = [load_policy_params(locate(r["run_dir"]) / "policy", action_size=NUM_ACTIONS,
+                                  layout=config.env.camera.layout)[0] for r in per_seed]
     params = jax.tree.map(lambda *x: jax.numpy.stack(x), *stacked)
     previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
     same = previous.get("seeds_trained") == seeds and previous.get("env_steps") == trained["env_steps"] \
@@ -143,13 +150,13 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
             done[(scene, scene_seed)] = {"scene": scene, "scene_seed": scene_seed, "per_seed": rates}
             log(f"{scene} {scene_seed or 'committed'}: " + " ".join(f"{100 * r['success_rate']:.0f}" for r in rates))
             _write(out, preset, overrides, seeds, episodes, command, config, trained, per_seed, done, device, train_s, t0,
-                   final=False, atomic=atomic_write_bytes)
+                   final=False)
     return _write(out, preset, overrides, seeds, episodes, command, config, trained, per_seed, done, device, train_s, t0,
-                  final=True, atomic=atomic_write_bytes)
+                  final=True)
 
 
 def _write(out: Path, preset, overrides, seeds, episodes, command, config, trained, per_seed, done: dict, device,
-           train_s: float, t0: float, final: bool, atomic) -> dict:
+           train_s: float, t0: float, final: bool) -> dict:
     from xuav_jax import tree
 
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -167,8 +174,8 @@ def _write(out: Path, preset, overrides, seeds, episodes, command, config, train
               "complete": final and len(done) == len(TABLE_ROWS) and trained["env_steps"] >= config.train.total_env_steps,
               "config": tree.to_dict(config), "seeds": rows_by_seed, "summary": summary(rows_by_seed),
               "row_results": list(done.values())}
-    atomic(out.with_suffix(".json"), (json.dumps(result, indent=1) + "\n").encode())
+    atomic_write_bytes(out.with_suffix(".json"), (json.dumps(result, indent=1) + "\n").encode())
     if final:
-        atomic(out.with_suffix(".md"), markdown(result).encode())
+        atomic_write_bytes(out.with_suffix(".md"), markdown(result).encode())
         plot(result, out.with_suffix(".png"))
     return result

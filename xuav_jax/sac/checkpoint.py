@@ -6,7 +6,10 @@ Writes are atomic: the bytes go to a temporary file in the same folder, are fsyn
 * ``save_checkpoint`` / ``load_checkpoint`` / ``read_checkpoint_meta``: a ``TrainingState``
   plus JSON metadata (config, obs/action sizes, whatever the caller adds, e.g. wall clock),
   and any further pytrees of the run (``trees``: the env states, the replay buffer with its
-  cursor, the best policies so far), read back by ``load_trees``.
+  cursor, the best policies so far), read back by ``load_trees``.  The file is a msgpack
+  envelope ``{"format", "sha256", "body"}`` whose ``body`` (the msgpack of the rest) must hash
+  to ``sha256``: a flipped byte is refused, never resumed.  Each save keeps the one before it
+  as :func:`previous_checkpoint` (a hard link, no copy), which a refusal offers.
 * ``export_policy`` / ``load_policy``: the policy alone (actor params + normaliser) as
   ``<path>.msgpack`` and a JSON card ``<path>.json`` beside it.
 
@@ -15,8 +18,8 @@ Every failure a user can cause raises ``CheckpointError`` with a one-line messag
 
 from __future__ import annotations
 
+import hashlib
 import json
-import os
 from pathlib import Path
 
 import jax
@@ -24,13 +27,32 @@ import numpy as np
 from flax import serialization
 
 from xuav_jax.errors import UserError
-from xuav_jax.files import atomic_write_bytes  # noqa: F401  (re-exported: callers import it from here)
+from xuav_jax.files import atomic_write_bytes
 from xuav_jax.sac.networks import actor_from_params, policy_apply
 from xuav_jax.sim.features import FeatureLayout
 from xuav_jax.tree import to_dict
 
-CHECKPOINT_FORMAT = "xuav_jax.sac.checkpoint/2"
+CHECKPOINT_FORMAT = "xuav_jax.sac.checkpoint/3"
+UNSIGNED_FORMAT = "xuav_jax.sac.checkpoint/2"
+"""the format before the digest: still read (no digest to check), never written"""
 POLICY_FORMAT = "xuav_jax.sac.policy/1"
+CHECKPOINT = "checkpoint.msgpack"
+"""the checkpoint's file name in a run folder"""
+PREVIOUS_SUFFIX = ".previous"
+MAX_WEIGHT = 1e3
+"""the largest magnitude a policy's weight, bias or normaliser mean may have.  Every version of
+every policy file in this repository's history (7) stays below 2.7 in its actor and 0.7 in its
+normaliser mean (``experiments/results/policy_weight_bounds.json``, written by
+``python -m experiments.policy_weight_bounds``): 1e3 is some 400 times that, and a SAC actor
+whose weights reach it has diverged"""
+OBS_STD_RANGE = (1e-6, 1e6)
+"""the normaliser scales a policy may have (it divides by them; those in the repository: 0.1 .. 0.36)"""
+
+
+def previous_checkpoint(path) -> Path:
+    """Where the checkpoint before ``path``'s is kept: ``checkpoint.previous.msgpack`` beside it."""
+    path = Path(path)
+    return path.with_name(path.stem + PREVIOUS_SUFFIX + path.suffix)
 
 
 class CheckpointError(UserError):
@@ -51,6 +73,58 @@ def _read_msgpack(path: Path, what: str) -> dict:
     if not isinstance(content, dict):
         raise CheckpointError(f"{what} {path} is corrupt (unexpected content)")
     return content
+
+
+_opened: dict = {}
+
+
+def _read_checkpoint(path: Path) -> dict:
+    """The checkpoint's content, its digest checked (a resume reads it several times: the last
+    file read is kept while its size and time stay the same)."""
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ino)
+    except OSError:
+        key = None
+    if key is not None and key in _opened:
+        return _opened[key]
+    try:
+        content = _read_msgpack(path, "checkpoint")
+    except CheckpointError as e:
+        raise CheckpointError(f"{e}{_offer(path)}") from None
+    if content.get("format") == CHECKPOINT_FORMAT:
+        body, digest = content.get("body"), content.get("sha256")
+        if not isinstance(body, bytes) or not isinstance(digest, str) or hashlib.sha256(body).hexdigest() != digest:
+            raise CheckpointError(f"checkpoint {path} is damaged: its bytes do not match its SHA-256 (a flipped byte or a "
+                                  f"cut copy), so it is not resumed{_offer(path)}")
+        try:
+            content = {"format": CHECKPOINT_FORMAT, **serialization.msgpack_restore(body)}
+        except Exception as e:
+            raise CheckpointError(f"checkpoint {path} is corrupt ({type(e).__name__}){_offer(path)}") from None
+    elif content.get("format") != UNSIGNED_FORMAT:
+        raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file")
+    _opened.clear()
+    if key is not None:
+        _opened[key] = content
+    return content
+
+
+def forget_read() -> None:
+    """Drop the checkpoint :func:`_read_checkpoint` keeps (once a resume has restored it)."""
+    _opened.clear()
+
+
+def _offer(path: Path) -> str:
+    """What a refusal of ``path`` offers: the previous checkpoint, if it is whole."""
+    previous = previous_checkpoint(path)
+    if path.name.endswith(PREVIOUS_SUFFIX + path.suffix) or not previous.is_file():
+        return ""
+    try:
+        meta = read_checkpoint_meta(previous)
+    except CheckpointError:
+        return f"; the previous checkpoint {previous} is damaged too"
+    return (f"; the previous checkpoint {previous} (env step {meta.get('env_steps')}) is whole: "
+            f"mv {previous} {path} and resume again")
 
 
 def _check_sizes(source: str, meta: dict, obs_size: int | None, action_size: int | None) -> None:
@@ -77,16 +151,22 @@ def save_checkpoint(path, ts, config, obs_size: int, action_size: int, extra: di
         "iteration": int(np.asarray(ts.iteration).reshape(-1)[0]),
         **(extra or {}),
     }
-    content = {
-        "format": CHECKPOINT_FORMAT,
+    body = serialization.msgpack_serialize({
         "meta": json.dumps(meta),
         "state": serialization.to_state_dict(jax.device_get(ts)),
         "trees": {name: {str(i): np.asarray(x) for i, x in enumerate(jax.tree.leaves(jax.device_get(t)))}
                   for name, t in (trees or {}).items()},
-    }
-    data = serialization.msgpack_serialize(content)
-    atomic_write_bytes(path, data)
+    })
+    data = serialization.msgpack_serialize({"format": CHECKPOINT_FORMAT, "sha256": hashlib.sha256(body).hexdigest(), "body": body})
+    del body
+    atomic_write_bytes(path, data, keep_previous=previous_checkpoint(path))
     return len(data)
+
+
+def checkpoint_bytes(state_bytes: int, tree_bytes: int) -> int:
+    """About the size of a checkpoint holding ``state_bytes`` of training state and ``tree_bytes``
+    of further trees (the replay buffer): the arrays, their msgpack framing, the metadata."""
+    return int(1.01 * (state_bytes + tree_bytes)) + (1 << 20)
 
 
 def read_checkpoint_meta(path, obs_size: int | None = None, action_size: int | None = None) -> dict:
@@ -95,9 +175,7 @@ def read_checkpoint_meta(path, obs_size: int | None = None, action_size: int | N
     With ``obs_size``/``action_size`` given, raises unless the checkpoint was made for them.
     """
     path = Path(path)
-    content = _read_msgpack(path, "checkpoint")
-    if content.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file")
+    content = _read_checkpoint(path)
     try:
         meta = json.loads(content["meta"])
     except (KeyError, TypeError, ValueError):
@@ -116,7 +194,7 @@ def load_checkpoint(path, template, obs_size: int | None = None, action_size: in
     """
     path = Path(path)
     meta = read_checkpoint_meta(path, obs_size, action_size)
-    state = _read_msgpack(path, "checkpoint")["state"]
+    state = _read_checkpoint(path)["state"]
     try:
         restored = serialization.from_state_dict(template, state)
     except (ValueError, KeyError, TypeError) as e:
@@ -139,7 +217,7 @@ def load_trees(path, templates: dict) -> dict:
     """The pytrees ``save_checkpoint`` stored under ``trees``, restored into the structure, shapes,
     dtypes and placement of ``templates`` (name -> pytree); ``CheckpointError`` on any mismatch."""
     path = Path(path)
-    stored = _read_msgpack(path, "checkpoint").get("trees") or {}
+    stored = _read_checkpoint(path).get("trees") or {}
     out = {}
     for name, template in templates.items():
         leaves, treedef = jax.tree.flatten(template)
@@ -280,7 +358,36 @@ def load_policy_params(path, obs_size: int | None = None, action_size: int | Non
         shapes_ok = False
     if not shapes_ok:
         raise CheckpointError(f"policy {msgpack_path} is corrupt (its parameters do not match obs/action sizes)")
+    check_policy_params(params, f"policy {msgpack_path}")
     return jax.device_put(params), card
+
+
+def check_policy_params(params: dict, source: str) -> None:
+    """``CheckpointError`` unless every number of the exported policy ``params`` is finite, its
+    weights, biases and normaliser mean within :data:`MAX_WEIGHT`, its normaliser scales within
+    :data:`OBS_STD_RANGE`: the one check every policy load makes (eval, explain, report, deploy,
+    export, ship).  Bounded, finite weights give finite pre-activations for every finite input,
+    and tanh bounds the action."""
+    named = jax.tree_util.tree_flatten_with_path(params)[0]
+    for key_path, leaf in named:
+        a = np.asarray(leaf)
+        name = jax.tree_util.keystr(key_path)
+        if not np.issubdtype(a.dtype, np.number):
+            raise CheckpointError(f"{source} is corrupt: {name} is {a.dtype}, not numbers")
+        if not np.isfinite(a).all():
+            raise CheckpointError(f"{source} has non-finite weights ({name}): it is not a trained policy")
+    std = np.asarray(params["obs_std"], np.float64)
+    if not (std.min() >= OBS_STD_RANGE[0] and std.max() <= OBS_STD_RANGE[1]):
+        raise CheckpointError(f"{source} has normaliser scales {std.min():.3g} .. {std.max():.3g}, outside "
+                              f"[{OBS_STD_RANGE[0]:g}, {OBS_STD_RANGE[1]:g}]: it is not a trained policy")
+    for key_path, leaf in named:
+        name = jax.tree_util.keystr(key_path)
+        if "obs_std" in name:
+            continue
+        largest = float(np.abs(np.asarray(leaf, np.float64)).max(initial=0.0))
+        if largest > MAX_WEIGHT:
+            raise CheckpointError(f"{source} has a weight of magnitude {largest:.3g} in {name}, above the {MAX_WEIGHT:g} no "
+                                  "trained policy reaches: it has diverged or is not a policy")
 
 
 def load_policy(path, obs_size: int | None = None, action_size: int | None = None, layout: FeatureLayout | None = None):

@@ -4,10 +4,12 @@ metrics to a progress callback, evaluate and checkpoint between calls.
 ``run_training`` trains (or continues) a run of one or many seeds in its
 :class:`~xuav_jax.sac.run_folder.RunFolder` until ``total_env_steps`` (the budget that makes
 a run reproducible) or the ``time_budget_s`` safety cap; the policies the
-:class:`~xuav_jax.sac.selection.BestPolicy` keeps ship.  SIGINT and SIGTERM (:mod:`xuav_jax.signals`)
+:class:`~xuav_jax.sac.selection.BestPolicy` keeps ship.  Commands reach it through
+:class:`xuav_jax.sac.run.Run`.  SIGINT and SIGTERM (:mod:`xuav_jax.signals`)
 before the first call has ended stop it at once, removing the run folder it made; after that
 they stop it after the current call with a checkpoint (:class:`Interrupted`); a resume restores
 the replay buffer, env states and keys, so it gives the policy the uninterrupted run gives.
+SIGHUP and SIGQUIT are stops like SIGTERM.
 Any other failure before the first call has ended removes the folder too.
 With several processes every process runs this; only process 0 writes, evaluates and
 reports, and its clock decides when to stop.
@@ -55,7 +57,7 @@ class NonFiniteError(Exception):
 
 
 class Interrupted(Exception):
-    """SIGINT or SIGTERM: the run stopped after saving a checkpoint (``signum``: which)."""
+    """A stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT): the run stopped after saving a checkpoint (``signum``: which)."""
 
     def __init__(self, message: str, signum: int):
         super().__init__(message)
@@ -72,19 +74,23 @@ def _stop_everywhere(stop: bool) -> bool:
 
 
 def run_training(env, config, run_dir, *, env_name: str, seeds: list[int] | None = None, select_env=None,
-                 selection_name: str | None = None, resume: bool = False, mesh=None, progress_fn=None, command: str = "") -> dict:
+                 selection_name: str | None = None, resume: bool = False, mesh=None, progress_fn=None, command: str = "",
+                 claim=None) -> dict:
     """Train (or continue) the run in ``run_dir`` on ``env`` with ``config`` (the tree); return its result.
 
     ``seeds``: the training seeds, trained together in one program (default: ``train.seed``
     alone); every state leaf carries a leading seed axis, and one seed is S = 1 of the same
     loop.  ``select_env``: the env the evaluations during training fly (default ``env`` with
     the paper's start).  ``progress_fn(rows, points)``: called after every call with its CSV
-    rows (one per seed) and the evaluation points, if one ran.  Raises ``CheckpointError`` for
-    a bad checkpoint on ``resume``, :class:`NonFiniteError`, and :class:`Interrupted` on a signal.
+    rows (one per seed) and the evaluation points, if one ran.  ``claim``: the
+    :class:`~xuav_jax.sac.run_folder.Claim` of the folder the caller made (:class:`xuav_jax.sac.run.Run`,
+    the front door every command uses, which also checks the recipe and locks the folder).  Raises
+    ``CheckpointError`` for a bad checkpoint on ``resume``, :class:`NonFiniteError`, and
+    :class:`Interrupted` on a signal.
     """
     lead, t = jax.process_index() == 0, config.train
     seeds = [t.seed] if seeds is None else [int(s) for s in seeds]
-    folder = RunFolder(run_dir, lead, config, env_name, env.observation_size, env.action_size, seeds)
+    folder = RunFolder(run_dir, lead, config, env_name, env.observation_size, env.action_size, seeds, claim=claim)
     if resume:  # fail on a wrong checkpoint before compiling anything
         meta = ckpt.read_checkpoint_meta(folder.checkpoint, *folder.sizes)
         if meta.get("seeds", [t.seed]) != seeds:

@@ -11,27 +11,40 @@
   ``policy.msgpack`` + ``policy.json`` (the policy that ships), ``success_vs_time.png`` and
   ``result.json`` (the run's record: the first command and every resume's).
 
+* ``checkpoint.previous.msgpack``: the checkpoint before the last (a hard link), which a resume
+  that finds the last one damaged offers;
+* ``.lock``: the lock (``fcntl.flock``) the one process writing the folder holds, with its
+  process id (:class:`FolderLock`); the kernel drops it when that process ends, however it ends.
+
 Only the lead process (0) writes.  Temp files of writes a kill interrupted are removed on start.
 A run that fails or is stopped before its first training call ends leaves no folder it made
-(:meth:`RunFolder.discard`); the TensorBoard file is opened with the first point, so no run leaves
-an empty one.
+(:meth:`RunFolder.discard`, :class:`Claim`); the TensorBoard file is opened with the first point,
+so no run leaves an empty one.  A ``progress.csv`` damaged after its last whole row (a cut write,
+stray bytes) is cut back to that row on resume.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
 import math
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 
 from xuav_jax import tree
-from xuav_jax.files import save_figure
+from xuav_jax.errors import UserError
+from xuav_jax.files import atomic_write_bytes, save_figure
 from xuav_jax.sac import checkpoint as ckpt
+from xuav_jax.sac.checkpoint import CHECKPOINT
 
-CHECKPOINT = "checkpoint.msgpack"
+LOCK = ".lock"
+"""the lock file's name in a run folder"""
 CSV_FIELDS = (
     "seed", "iteration", "env_steps", "updates", "wall_clock_s", "steps_per_s", "episodes", "success_rate",
     "crash_rate", "out_of_bounds_rate", "time_limit_rate", "mean_return", "mean_length", "alpha",
@@ -43,11 +56,119 @@ def _ratio(num: float, den: float) -> float:
     return num / den if den > 0 else float("nan")
 
 
+class RunError(UserError):
+    """A run folder that cannot be used as asked (in use, taken, damaged): one line."""
+
+
+class Claim:
+    """The outermost folder a run made for itself (the run folder, or a runs folder above it),
+    removed again by :meth:`discard` while the run holds no progress (:meth:`keep`)."""
+
+    def __init__(self, made: Path | None):
+        self.made = made
+
+    @classmethod
+    def making(cls, folder: Path) -> "Claim":
+        """Make ``folder`` (and its missing parents) and claim what was made."""
+        missing = [p for p in (folder, *folder.parents) if not p.exists()]
+        folder.mkdir(parents=True, exist_ok=True)
+        return cls(missing[-1] if missing else None)
+
+    def keep(self) -> None:
+        self.made = None
+
+    def discard(self) -> str:
+        """Remove what was made; what was done, in words ("" when nothing)."""
+        made, self.made = self.made, None
+        if made is None:
+            return ""
+        shutil.rmtree(made, ignore_errors=True)
+        return f"removed {made}, which it had made"
+
+
+class FolderLock:
+    """One writer per run folder: an exclusive ``fcntl.flock`` on ``<folder>/.lock``, which holds
+    the holder's process id.  The kernel releases it when the holder ends (a crash, SIGKILL), so
+    a dead holder never blocks; a live one makes :meth:`acquire` raise :class:`RunError` naming it."""
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK
+        self._fd = None
+
+    def holder(self) -> int | None:
+        """The process id holding the lock now, or None (no lock file, or nobody holds it).  Creates nothing."""
+        try:
+            fd = os.open(self.path, os.O_RDWR)
+        except OSError:
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return self._pid(fd) or -1
+        else:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return None
+        finally:
+            os.close(fd)
+
+    def refuse_if_held(self) -> None:
+        """:class:`RunError` naming the process that holds the lock, if one does."""
+        pid = self.holder()
+        if pid is not None:
+            raise RunError(self._message(pid))
+
+    def acquire(self) -> Claim:
+        """Make the folder if need be and take the lock; the :class:`Claim` of what was made."""
+        claim = Claim.making(self.folder)
+        for _ in range(20):  # the file may be removed under us by a holder discarding its new folder
+            self.folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                pid = self._pid(fd) or -1
+                os.close(fd)
+                claim.discard()
+                raise RunError(self._message(pid)) from None
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+            except OSError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()}\n".encode())
+                self._fd = fd
+                return claim
+            os.close(fd)
+        raise RunError(f"could not lock {self.folder}: its lock file keeps changing")
+
+    def release(self) -> None:
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)  # closing drops the flock; the file stays (removing it would race)
+            self._fd = None
+
+    @staticmethod
+    def _pid(fd: int) -> int | None:
+        with contextlib.suppress(OSError, ValueError):
+            return int(os.pread(fd, 32, 0).split()[0])
+        return None
+
+    def _message(self, pid: int) -> str:
+        who = f"process {pid}" if pid > 0 else "another process"
+        command = ""
+        with contextlib.suppress(OSError):
+            command = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+        return (f"{self.folder} is in use by {who}{f' ({command[:120]})' if command else ''}: one process writes a run "
+                "folder; wait for it to end (or stop it) and resume, or choose another --name")
+
+
 class RunFolder:
     """The files of one run; ``lead=False`` makes every write a no-op (other processes)."""
 
     def __init__(self, run_dir, lead: bool, config, env_name: str, obs_size: int, action_size: int,
-                 seeds: list[int] | None = None):
+                 seeds: list[int] | None = None, claim: Claim | None = None):
         self.dir = Path(run_dir)
         self.seeds = [config.train.seed] if seeds is None else list(seeds)
         self.lead = lead
@@ -58,9 +179,10 @@ class RunFolder:
         self.commands: list[str] = []
         self._csv = self._tb = None
         self._purge_step = None
-        self.created = None
-        """the outermost folder :meth:`start` made (the run folder, or a runs folder above it), which
-        :meth:`discard` removes while the run has no progress; None when it made none"""
+        self.claim = claim
+        """what this run made (:class:`Claim`), which :meth:`discard` removes while the run has no
+        progress; given by :class:`xuav_jax.sac.run.Run`, which made the folder to lock it, else
+        made by :meth:`start`"""
         self.checkpoint_bytes = 0
 
     @property
@@ -89,14 +211,14 @@ class RunFolder:
             self.commands = list(meta.get("commands", []))
             steps = int(meta["env_steps"])
             self.rows = [r for r in self._read_csv() if int(r["env_steps"]) <= steps]
+            ckpt.forget_read()
         else:
             wall = 0.0
         self.commands.append(command)
         if not self.lead:
             return carry, wall
-        missing = [p for p in (self.dir, *self.dir.parents) if not p.exists()]
-        self.created = missing[-1] if missing else None
-        self.dir.mkdir(parents=True, exist_ok=True)
+        if self.claim is None:
+            self.claim = Claim.making(self.dir)
         for i in range(len(self.seeds)):
             self.seed_dir(i).mkdir(exist_ok=True)
         for stale in self.dir.glob("**/.*.tmp"):  # writes a kill interrupted
@@ -104,7 +226,7 @@ class RunFolder:
         if not resume:
             self.save(carry, selector, wall)
         self._write_csv()
-        ckpt.atomic_write_bytes(self.dir / "config.json",
+        atomic_write_bytes(self.dir / "config.json",
                                 (json.dumps({"env_name": self.env_name, **tree.to_dict(self.config)}, indent=2) + "\n").encode())
         # purge_step drops the events an abandoned run wrote after the checkpoint
         steps = int(np.asarray(carry[0].env_steps).reshape(-1)[0])
@@ -117,20 +239,17 @@ class RunFolder:
 
     def keep(self) -> None:
         """The run holds progress (its first call has ended): :meth:`discard` leaves the folder from now on."""
-        self.created = None
+        if self.claim is not None:
+            self.claim.keep()
 
     def discard(self) -> str:
-        """Remove the folder if :meth:`start` made it and the run has no progress yet (:meth:`keep`):
-        a run stopped or failed before its first call ended holds nothing a resume needs (the same
-        seed remakes it).  What was done, in words."""
-        import shutil
-
+        """Remove the folder if this run made it and has no progress yet (:meth:`keep`): a run
+        stopped or failed before its first call ended holds nothing a resume needs (the same seed
+        remakes it).  What was done, in words."""
         self.close()
-        if not (self.lead and self.created):
+        if not (self.lead and self.claim is not None and self.claim.made is not None):
             return f"{self.checkpoint} is kept" if self.lead and self.checkpoint.is_file() else ""
-        made, self.created = self.created, None
-        shutil.rmtree(made, ignore_errors=True)
-        return f"removed {made}, which it had made"
+        return self.claim.discard()
 
     def save(self, carry, selector, wall_clock: float) -> None:
         """Write the checkpoint (atomic) of ``carry = (ts, env_state, buffer)`` and the selector,
@@ -196,7 +315,7 @@ class RunFolder:
         """``name`` in the folder, or in seed ``seed_index``'s folder."""
         if self.lead:
             folder = self.dir if seed_index is None else self.seed_dir(seed_index)
-            ckpt.atomic_write_bytes(folder / name, (json.dumps(payload, indent=1) + "\n").encode())
+            atomic_write_bytes(folder / name, (json.dumps(payload, indent=1) + "\n").encode())
 
     def close(self) -> None:
         for f in (self._csv, self._tb):
@@ -213,18 +332,44 @@ class RunFolder:
                 "success_rate": [float(r["success_rate"]) for r in keep]}
 
     def _read_csv(self) -> list[dict]:
+        """The whole rows of ``progress.csv``, up to the first damaged one (a row cut by a kill or
+        a disk, stray bytes): a resume cuts the log back there.  A header that is not this
+        version's is refused (:class:`RunError`), as nothing after it can be read."""
         path = self.dir / "progress.csv"
         if not path.is_file():
             return []
-        with path.open(newline="") as f:
-            return list(csv.DictReader(f))
+        lines = path.read_bytes().split(b"\n")
+        try:
+            header = next(csv.reader([lines[0].decode()]))
+        except (UnicodeDecodeError, csv.Error, StopIteration):
+            header = None
+        if header != list(CSV_FIELDS):
+            raise RunError(f"{path} is damaged or of another version (its header is not {','.join(CSV_FIELDS[:3])},...): "
+                           f"move it away to resume with the log restarted from the checkpoint")
+        rows = []
+        for line in lines[1:]:
+            try:
+                values = next(csv.reader([line.decode()]), None)
+            except (UnicodeDecodeError, csv.Error):
+                break
+            if values is None:
+                continue  # an empty line: the end of the file
+            if len(values) != len(CSV_FIELDS):
+                break
+            row = dict(zip(CSV_FIELDS, values))
+            try:
+                int(row["seed"]), int(row["env_steps"]), float(row["wall_clock_s"]), float(row["success_rate"] or "nan")
+            except ValueError:
+                break
+            rows.append(row)
+        return rows
 
     def _write_csv(self) -> None:
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
         writer.writeheader()
         writer.writerows(self.rows)
-        ckpt.atomic_write_bytes(self.dir / "progress.csv", buf.getvalue().encode())
+        atomic_write_bytes(self.dir / "progress.csv", buf.getvalue().encode())
 
 
 def plot_curve(curve: dict, path: Path, title: str, evals: list[dict] | None = None) -> None:
@@ -281,5 +426,5 @@ def truncate_events(path: Path, below_step: int) -> int:
             kept += frame
         i += 12 + n + 4
     if dropped or i != len(data):
-        ckpt.atomic_write_bytes(path, bytes(kept))
+        atomic_write_bytes(path, bytes(kept))
     return dropped

@@ -42,6 +42,8 @@ from xuav_jax.scenes.loading import SceneError, load_model, load_tiled_model
 from xuav_jax.scenes.splits import TRAINING_LAYOUT_SEED
 from xuav_jax.sim import depth, disturbances, dynamics, features, reward, starts
 
+MAX_LAYOUTS = 64
+"""the most layouts one env tiles (``env.layouts``)"""
 OUTCOMES = ("running", "success", "crash", "out_of_bounds", "time_limit")
 RUNNING, SUCCESS, CRASH, OUT_OF_BOUNDS, TIME_LIMIT = range(5)
 EPISODE_START = "episode_start"
@@ -61,7 +63,7 @@ class EnvConfig:
     scene_seed: int | None = None
     """generated layout of the scene kind (`python -m xuav_jax.scenes --seed N`); None = the committed scene"""
     layouts: int = 1
-    """layouts tiled side by side: the scene's, then generated seeds 1000, 1001, ... (each episode starts in a random one)"""
+    """layouts tiled side by side: the scene's, then generated seeds 1000, 1001, ... (each episode starts in a random one; 1..64)"""
     max_steps: int = 500
     """time limit in control steps (10 Hz: 50 s; a straight flight takes 15 s)"""
     goal_radius: float = 3.0
@@ -93,6 +95,7 @@ class EnvConfig:
             (self.scene in SCENE_KINDS, f"scene must be one of: {', '.join(SCENE_KINDS)}"),
             (self.scene_seed is None or self.scene_seed >= 0, "scene_seed must be >= 0 or None"),
             (self.layouts >= 1, "layouts must be >= 1"),
+            (self.layouts <= MAX_LAYOUTS, f"layouts must be <= {MAX_LAYOUTS} (the recipe tiles 9; each adds a scene to build and fly)"),
             (self.max_steps >= 1, "max_steps must be >= 1"),
             (0.0 < self.goal_radius < self.goal_distance, "goal_radius must be in (0, goal_distance)"),
             (0.0 < self.goal_distance < WORKSPACE_HALF, f"goal_distance must be in (0, {WORKSPACE_HALF}) metres"),
