@@ -54,6 +54,9 @@ def files(tmp_path_factory, small_recording):
         np.savez(d / f"{name}.npz", **{**rec, **values})
     if rec["length"].min() < steps:  # a NaN past a flight's last step is padding nobody reads: still a recording
         np.savez(d / "nan_padding.npz", **{**rec, "obs": _poke(rec["obs"], (steps - 1, int(np.argmin(rec["length"])), 0), np.nan)})
+    from xuav_jax.flight.recording import PER_EPISODE, PER_STEP
+
+    np.savez(d / "no_episodes.npz", **{k: (v[:, :0] if k in PER_STEP else v[:0] if k in PER_EPISODE else v) for k, v in rec.items()})
     _runs(d)
     (d / "a_file").write_text("not a folder\n")
     (d / "not_a_policy.msgpack").write_bytes(b"\x00garbage")
@@ -99,6 +102,8 @@ def _runs(d: Path) -> None:
     kernel[3, 4] = np.nan
     content["params"]["actor"]["params"]["hidden_0"]["kernel"] = kernel
     make("run_nan_weights", policy=serialization.msgpack_serialize(content))
+    kernel[3, 4] = 1e6  # finite, but no trained policy comes near (xuav_jax.sac.checkpoint.MAX_WEIGHT)
+    make("run_huge_weights", policy=serialization.msgpack_serialize(content))
     make("run_other_policy", result_text=json.dumps({**result, "policy_env_steps": 1000}))
 
 
@@ -130,6 +135,10 @@ def _run(module: str, argv: list[str], capsys, files: Path, tmp_path: Path, monk
 
 
 EVAL = [
+    (["--out", "{files}/" + "n" * 300], "longer than the 255 a file system allows"),
+    (["--checkpoint", "{files}/run_nan_weights/policy.msgpack"], "has non-finite weights"),
+    (["--checkpoint", "{files}/run_huge_weights/policy.msgpack"], "above the 1000 no trained policy reaches"),
+    (["--set", "env.layouts=100000"], "layouts must be <= 64"),
     (["--scene", "mars"], "invalid choice"),
     (["--episodes", "0"], "--episodes must be an integer in [1, 20000]"),
     (["--episodes", "1000000"], "--episodes must be an integer in [1, 20000]"),
@@ -168,6 +177,8 @@ EVAL = [
 ]
 
 EXPLAIN = [
+    (["--recording", "{files}/no_episodes.npz"], "holds no episodes"),
+    (["--recording", "{files}/good.npz", "--checkpoint", "{files}/run_nan_weights/policy.msgpack"], "has non-finite weights"),
     (["--recording", "{files}/good.npz", "--episode", "9"], "episodes 0..3"),
     (["--recording", "{files}/good.npz", "--window", "100000"], "valid --window is 0.."),
     (["--recording", "{files}/good.npz", "--window-size", "1"], "--window-size must be an integer in [2, 10000]"),
@@ -205,6 +216,10 @@ EXPLAIN = [
 ]
 
 REPORT = [
+    (["--recording", "{files}/no_episodes.npz"], "holds no episodes"),
+    (["--recording", "{files}/good.npz", "--out", "{files}/" + "n" * 300 + ".html"], "longer than the 255 a file system allows"),
+    (["--recording", "{files}/good.npz", "--out", "/dev/null"], "not a regular file"),
+    (["--recording", "{files}/good.npz", "--glb", "/dev/null"], "not a regular file"),
     (["--recording", "{files}/good.npz", "--episode", "9"], "episodes 0..3"),
     (["--recording", "{files}/good.npz", "--method", "lime"], "invalid choice"),
     (["--recording", "{files}/truncated.npz"], "not a readable episodes.npz"),
@@ -252,6 +267,14 @@ SCENES = [
 ]
 
 RELEASE = [
+    (["export", "--onnx", "/dev/null"], "not a regular file"),
+    (["export", "--onnx", "{files}/" + "n" * 300 + ".onnx"], "longer than the 255 a file system allows"),
+    (["export", "--onnx", "p.onnx", "--policy", "{files}/run_nan_weights/policy.msgpack"], "has non-finite weights"),
+    (["ship", "--run", "{files}/run_huge_weights"], "above the 1000 no trained policy reaches"),
+    (["seeds", "--name", "n" * 300], "a folder name has at most 255"),
+    (["seeds", "--set", "train.replay_capacity=100"], "train.replay_capacity must be >= sac.batch_size"),
+    (["seeds", "--set", "sac.actor_hidden=0"], "hidden widths must be >= 1"),
+    (["seeds", "--set", "env.layouts=100000"], "layouts must be <= 64"),
     ([], "the following arguments are required"),
     (["export"], "the following arguments are required: --onnx"),
     (["export", "--onnx", "/proc/nope/p.onnx"], "cannot write /proc/nope/p.onnx"),
@@ -288,6 +311,7 @@ RELEASE = [
 ]
 
 TRUST = [
+    (["--windows-per-scene", "100000000"], "--windows-per-scene must be an integer in [1, 20000]"),
     (["--method", "lime"], "unknown method"),
     (["--set", "env.reward.alpha9=1"], "unknown config field 'env.reward.alpha9'"),
     (["--env.max_steps", "0"], "max_steps must be >= 1"),
@@ -297,12 +321,19 @@ TRUST = [
     (["--scenes", "suburban", "--recordings", "{files}/good.npz", "--no-visual", "--min-windows", "100000"],
      "fewer than --min-windows 100000"),
     (["--methods", "lime"], "valid: gradient, gradient_x_input"),
-    (["--windows-per-scene", "0"], "expected an integer >= 1"),
+    (["--windows-per-scene", "0"], "--windows-per-scene must be an integer in [1, 20000]"),
 ]
 
 
 _IMAGE = ["--resolution", "64x36", "--goal", "120,0", "--odometry", "0,0,0,3,0", "--image"]
 DEPLOY = [
+    (["--resolution", "64x36", "--goal", "120,0", "--odometry", "0,0,0,1e308,0", "--image", "{files}/depth_ok.npy"],
+     "--odometry: value 4 (1e+308) must be in [0, 16]"),
+    (["--resolution", "64x36", "--goal", "1e308,0", "--odometry", "0,0,0,3,0", "--image", "{files}/depth_ok.npy"],
+     "--goal: value 1 (1e+308) must be in [-300, 300]"),
+    (["--replay", "{files}/good.npz", "--rate", "1e-6"], "--rate must be in [0.5, 1000] Hz"),
+    (["--replay", "{files}/no_episodes.npz"], "holds no episodes"),
+    (_IMAGE + ["{files}/depth_ok.npy", "--checkpoint", "{files}/run_nan_weights/policy.msgpack"], "has non-finite weights"),
     (_IMAGE + ["{files}/depth_nan.npy"], "2304 NaN pixels"),
     (_IMAGE + ["{files}/depth_negative.npy"], "2304 negative pixels"),
     (_IMAGE + ["{files}/depth_zero.npy"], "the depth image is all zero"),
@@ -494,3 +525,17 @@ def test_the_commands_as_programs(module, argv, tmp_path):
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: "), r.stderr
     assert not list(tmp_path.iterdir()), "a bad call created a file"
+
+
+@pytest.mark.slow
+def test_an_unusable_jax_backend_is_one_line(tmp_path):
+    """``JAX_PLATFORMS`` naming a backend this machine lacks: one line, exit 2, nothing written."""
+    import subprocess
+    import sys
+
+    env = {**os.environ, "JAX_PLATFORMS": "nosuchbackend"}
+    done = subprocess.run([sys.executable, "-m", "xuav_jax.eval", "--episodes", "1", "--out", str(tmp_path / "out")],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(err) == 1 and "JAX cannot start the backend 'nosuchbackend'" in err[0], done.stderr
+    assert list(tmp_path.iterdir()) == []

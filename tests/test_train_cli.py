@@ -58,7 +58,10 @@ def _flags(overrides: dict) -> list[str]:
 
 def _raw_state(checkpoint: Path) -> dict:
     """The checkpoint's TrainingState as nested dicts of numpy arrays (no template needed)."""
-    return serialization.msgpack_restore(checkpoint.read_bytes())["state"]
+    from xuav_jax.sac.checkpoint import forget_read, read_checkpoint
+
+    forget_read()
+    return read_checkpoint(checkpoint)["state"]
 
 
 def _cli(*args: str) -> subprocess.Popen:
@@ -173,6 +176,12 @@ def test_policy_card_documents_the_forward_pass(tmp_path):
 
 
 BAD_ARGUMENTS = [
+    (["--name", "n" * 300], "a folder name has at most 255"),
+    (["--result-json", "n" * 300 + ".json"], "longer than the 255 a file system allows"),
+    (["--layouts", "100000"], "layouts must be <= 64"),
+    (["--num-envs", "8", "--replay-capacity", "16", "--batch-size", "32"], "train.replay_capacity must be >= sac.batch_size"),
+    (["--actor-hidden", "0"], "hidden widths must be >= 1"),
+    (["--critic-hidden", "64", "0"], "hidden widths must be >= 1"),
     (["--num-envs", "0"], "num_envs must be >= 1"),
     (["--layouts", "0"], "layouts must be >= 1"),
     (["--num-envs", "many"], "train.num_envs must be an int"),

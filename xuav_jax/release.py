@@ -65,7 +65,9 @@ _SHIP_HINT = "ship a finished run (python -m xuav_jax.train)"
 def _finished_run(run: Path) -> tuple[dict, dict]:
     """``(result, policy card)`` of the finished training run in ``run``: a readable ``result.json``
     with what the card records, and a policy of this version that loads, matches its card and the
-    env's sizes, has finite weights and gives finite actions; else a ``UsageError`` naming the file."""
+    env's sizes, passes the load check every policy load makes (finite, bounded weights:
+    :func:`xuav_jax.sac.checkpoint.check_policy_params`) and gives finite actions; else a
+    ``UsageError`` naming the file."""
     import math
 
     import numpy as np
@@ -105,10 +107,7 @@ def _finished_run(run: Path) -> tuple[dict, dict]:
         raise cli.UsageError(f"{e}: {_SHIP_HINT}") from None
     import jax
 
-    leaves = [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(params)]
-    if not all(np.issubdtype(a.dtype, np.number) and np.isfinite(a).all() for a in leaves):
-        raise cli.UsageError(f"policy {run / 'policy.msgpack'} has non-finite weights: {_SHIP_HINT}")
-    try:
+    try:  # the load checked every number (finite, bounded); the layers must also chain
         action = numpy_forward(jax.device_get(params), np.zeros((1, features.DEFAULT_LAYOUT.num_features), np.float32))
         works = action.shape == (1, features.NUM_ACTIONS) and bool(np.isfinite(action).all())
     except (KeyError, TypeError, ValueError):

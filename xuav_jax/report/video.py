@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xuav_jax import signals
 from xuav_jax.errors import UserError
 from xuav_jax.sim import features
 
@@ -235,6 +236,10 @@ def render_episode(model, rec: dict, k: int, windows: list, path, backend: str, 
                                          pix_fmt_out="yuv420p", macro_block_size=2, ffmpeg_log_level="error",
                                          output_params=["-preset", "veryfast", "-crf", "24", "-movflags", "+faststart"])
     timing = {"render_s": 0.0, "overlay_s": 0.0, "encode_s": 0.0}
+    stop = signals.active()
+    forget_tmp = lambda: tmp.unlink(missing_ok=True)  # noqa: E731  (a stop mid-video leaves no temp file)
+    if stop is not None:
+        stop.on_abort(forget_tmp)
     smooth_yaw = float(yaw[0])
     unwrapped = np.unwrap(yaw)
     try:
@@ -272,6 +277,8 @@ def render_episode(model, rec: dict, k: int, windows: list, path, backend: str, 
             tmp.unlink()
         raise
     finally:
+        if stop is not None:
+            stop.forget(forget_tmp)
         mjr.free()
         ctx.free()
     return {"frames": steps, "seconds": time.perf_counter() - t_start, "obstacles_drawn": len(keep),

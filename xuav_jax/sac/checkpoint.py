@@ -78,7 +78,7 @@ def _read_msgpack(path: Path, what: str) -> dict:
 _opened: dict = {}
 
 
-def _read_checkpoint(path: Path) -> dict:
+def read_checkpoint(path: Path) -> dict:
     """The checkpoint's content, its digest checked (a resume reads it several times: the last
     file read is kept while its size and time stay the same)."""
     try:
@@ -175,7 +175,7 @@ def read_checkpoint_meta(path, obs_size: int | None = None, action_size: int | N
     With ``obs_size``/``action_size`` given, raises unless the checkpoint was made for them.
     """
     path = Path(path)
-    content = _read_checkpoint(path)
+    content = read_checkpoint(path)
     try:
         meta = json.loads(content["meta"])
     except (KeyError, TypeError, ValueError):
@@ -194,7 +194,7 @@ def load_checkpoint(path, template, obs_size: int | None = None, action_size: in
     """
     path = Path(path)
     meta = read_checkpoint_meta(path, obs_size, action_size)
-    state = _read_checkpoint(path)["state"]
+    state = read_checkpoint(path)["state"]
     try:
         restored = serialization.from_state_dict(template, state)
     except (ValueError, KeyError, TypeError) as e:
@@ -217,7 +217,7 @@ def load_trees(path, templates: dict) -> dict:
     """The pytrees ``save_checkpoint`` stored under ``trees``, restored into the structure, shapes,
     dtypes and placement of ``templates`` (name -> pytree); ``CheckpointError`` on any mismatch."""
     path = Path(path)
-    stored = _read_checkpoint(path).get("trees") or {}
+    stored = read_checkpoint(path).get("trees") or {}
     out = {}
     for name, template in templates.items():
         leaves, treedef = jax.tree.flatten(template)
