@@ -104,8 +104,8 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, keep_previous: str 
     """Write ``data`` to ``path`` via a fsynced temp file (mode 0o666 & ~umask) and ``os.replace``;
     a SIGINT/SIGTERM/SIGHUP/SIGQUIT during the write stops the command once it is done
     (:mod:`xuav_jax.signals`).  ``keep_previous``: the file that ``path``'s current content
-    becomes (a hard link, made once the new bytes are on disk; the one before it goes first,
-    so at most two copies and a temp file exist)."""
+    becomes (a hard link, made once the new bytes are on disk; the one before it goes before
+    the write, so the disk holds at most the current file and the new one)."""
     from xuav_jax import signals
 
     stop = signals.active()
@@ -140,6 +140,8 @@ def _write(path: Path, data: bytes, previous: Path | None = None) -> None:
     try:
         if made:
             path.parent.mkdir(parents=True)
+        if previous is not None and path.is_file():
+            previous.unlink(missing_ok=True)  # first: a disk holds at most the last file and the new one
         fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -147,7 +149,6 @@ def _write(path: Path, data: bytes, previous: Path | None = None) -> None:
             os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         if previous is not None and path.is_file():
-            previous.unlink(missing_ok=True)
             try:
                 os.link(path, previous)
             except OSError:  # no hard links here: the previous file is moved aside instead
