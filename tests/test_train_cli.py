@@ -335,15 +335,17 @@ def _wait_for_checkpoint(proc, ckpt: Path, steps: int, timeout: float = 120.0) -
 
 
 @pytest.mark.slow
-def test_runs_stopped_by_sigint_sigterm_and_sigkill_resume_to_the_same_end(tmp_path):
-    """Stopped three ways at random moments and resumed each time, a run ends at its step
-    budget with one CSV row and one TensorBoard point per call: no gaps, no duplicates."""
-    total = 16000  # the toy trains at thousands of env steps/s: room for three stops
+def test_runs_stopped_by_every_stop_signal_and_sigkill_resume_to_the_same_end(tmp_path):
+    """Stopped five ways at random moments and resumed each time, a run ends at its step
+    budget with one CSV row and one TensorBoard point per call: no gaps, no duplicates.
+    SIGHUP and SIGQUIT checkpoint and exit as SIGTERM does; after SIGKILL the dead process's
+    lock on the folder blocks nothing."""
+    total = 16000  # the toy trains at thousands of env steps/s: room for five stops
     flags = ["--env", "toy", "--runs-dir", str(tmp_path), "--name", "k", *_flags(SMALL), "--total-env-steps", str(total)]
     ckpt = tmp_path / "k" / CHECKPOINT
     rng = np.random.default_rng(0)
     stops = []
-    for i, sig in enumerate((signal.SIGINT, signal.SIGTERM, signal.SIGKILL)):
+    for i, sig in enumerate((signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT, signal.SIGKILL)):
         proc = _cli(*flags, *(["--resume"] if i else []))
         _wait_for_checkpoint(proc, ckpt, (stops[-1] if stops else 0) + 160)  # this process is in its loop
         time.sleep(float(rng.uniform(0.0, 0.3)))
@@ -362,7 +364,7 @@ def test_runs_stopped_by_sigint_sigterm_and_sigkill_resume_to_the_same_end(tmp_p
     assert proc.returncode == 0, err
     result = json.loads((tmp_path / "r.json").read_text())
     assert result["env_steps"] == total and int(np.asarray(_raw_state(ckpt)["env_steps"]).reshape(-1)[0]) == total
-    assert len(result["commands"]) == 4 and "--resume" not in result["commands"][0]
+    assert len(result["commands"]) == 6 and "--resume" not in result["commands"][0]
     expected = list(range(80, total + 1, 80))
     assert _csv_steps(tmp_path / "k") == expected
     assert _tensorboard_steps(tmp_path / "k") == expected
