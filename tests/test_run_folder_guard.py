@@ -130,7 +130,7 @@ def test_a_flipped_byte_refuses_resume_in_one_line(tmp_path, capsys):
     _toy_checkpoints(tmp_path / "run")
     path = tmp_path / "run" / ckpt.CHECKPOINT
     data = bytearray(path.read_bytes())
-    data[-100] ^= 0x01
+    data[len(data) // 3] ^= 0x01
     path.write_bytes(bytes(data))
     ckpt.forget_read()
     assert train.main(["--runs-dir", str(tmp_path), "--name", "run", "--resume"]) == 2

@@ -102,7 +102,7 @@ def read_checkpoint(path: Path) -> dict:
         except Exception as e:
             raise CheckpointError(f"checkpoint {path} is corrupt ({type(e).__name__}){_offer(path)}") from None
     elif content.get("format") != UNSIGNED_FORMAT:
-        raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file")
+        raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file{_offer(path)}")
     _opened.clear()
     if key is not None:
         _opened[key] = content
