@@ -18,7 +18,7 @@ LEVELS = [
     ("config", {"config"}),
     ("commands", {"cli", "train", "eval", "release"}),
 ]
-COMMANDS = {"__main__", "trust"}  # a room's command modules (python -m xuav_jax.<room>[.trust]) sit on top
+COMMANDS = {"__main__"}  # a room's command module (python -m xuav_jax.<room>[.<part>]) sits on top
 
 
 def level(module: str) -> int:
@@ -54,3 +54,30 @@ def test_no_import_points_up_a_level():
                 if level(target) > own:
                     bad.append(f"xuav_jax/{rel}.py:{line} ({LEVELS[own][0]}) imports {m} ({LEVELS[level(target)][0]})")
     assert not bad, "imports that point up a level:\n" + "\n".join(bad)
+
+
+MAX_LINES = 500
+
+
+def test_no_package_file_over_500_lines():
+    long = [f"xuav_jax/{p.relative_to(ROOT)}: {n} lines" for p in sorted(ROOT.rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > MAX_LINES]
+    assert not long, f"package files over {MAX_LINES} lines (split them by job):\n" + "\n".join(long)
+
+
+def test_library_modules_neither_print_nor_parse():
+    """A module of a room (``scenes/`` .. ``deploy/``) that is not its command (``__main__``) calls
+    no ``print`` and imports no argparse (docs/package.md); the ground floor (``signals`` reports a
+    stop in one line) and the commands are the floors that may."""
+    bad = []
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT).with_suffix("")
+        if len(rel.parts) == 1 or rel.parts[-1] == "__main__":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
+                bad.append(f"xuav_jax/{rel}.py:{node.lineno} prints")
+            if isinstance(node, (ast.Import, ast.ImportFrom)) and any(
+                    a.name == "argparse" for a in node.names) or (isinstance(node, ast.ImportFrom) and node.module == "argparse"):
+                bad.append(f"xuav_jax/{rel}.py:{node.lineno} imports argparse")
+    assert not bad, "library modules that print or parse:\n" + "\n".join(bad)

@@ -9,17 +9,16 @@ SIGINT and SIGTERM end every command in one line, exit 130 / 143 (:mod:`xuav_jax
 from __future__ import annotations
 
 import argparse
-import glob
 import math
 import os
 import sys
-import tempfile
 import typing
 from pathlib import Path
 from typing import Callable, NamedTuple, Sequence
 
 from xuav_jax import tree
 from xuav_jax.errors import UsageError, UserError  # noqa: F401  (UsageError: the commands raise it from here)
+from xuav_jax.files import remove_stale_temps, writable_folder  # noqa: F401  (the commands call them from here)
 
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed
 MAX_EPISODES = 20_000
@@ -92,31 +91,6 @@ positive = integer(1, None, "the value")
 non_negative = integer(0, None, "the value")
 
 
-def _nearest_existing(path: Path) -> Path:
-    p = Path(os.path.abspath(path))
-    while not os.path.lexists(p) and p != p.parent:
-        p = p.parent
-    return p
-
-
-def writable_folder(path, what: str | None = None) -> Path:
-    """``path`` if it is, or can be made, a folder this process can write files in; else a
-    ``UsageError`` naming it.  Creates nothing (a probe file in the nearest existing folder is
-    removed at once): call it before the work, make the folder when the first file is written."""
-    path = Path(path)
-    name = what or str(path)
-    base = _nearest_existing(path)
-    if not base.is_dir():
-        raise UsageError(f"cannot write to {name}: {base} is not a folder")
-    try:
-        fd, probe = tempfile.mkstemp(dir=base, prefix=".xuav-write-probe-")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise UsageError(f"cannot write to {name}: {base} is not writable ({e.strerror or e})") from None
-    return path
-
-
 def writable_file(path, what: str | None = None) -> Path:
     """``path`` if a file can be written there (its folder by :func:`writable_folder`); creates nothing."""
     path = Path(path)
@@ -132,16 +106,24 @@ def writable_file(path, what: str | None = None) -> Path:
     return path
 
 
-def remove_stale_temps(*outputs) -> None:
-    """Remove the temporary files a killed atomic write of ``outputs`` left (``.<name>.*.tmp*``)."""
-    for out in outputs:
-        out = Path(out)
-        if out.parent.is_dir():
-            for stale in out.parent.glob(f".{glob.escape(out.name)}.*.tmp*"):
-                try:
-                    stale.unlink()
-                except OSError:
-                    pass
+def add_attribution_arguments(parser: argparse.ArgumentParser, method_default: str | None = "default",
+                              method_note: str = "", reference_note: str = "") -> None:
+    """``--method`` (an attribution method of :data:`xuav_jax.explain.attribution.METHODS`) and
+    ``--reference`` (what its contributions are measured against), the same on every command
+    that explains (explain, report, deploy).  ``method_default``: ``"default"`` for the package's
+    default method, or what the command passes on (None: it picks by mode, ``method_note`` says how)."""
+    # imported here, not at the top: every command imports this module, and only the explaining
+    # ones need the attribution registry (it imports JAX, about 1 s of a bare --help)
+    from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
+
+    default = DEFAULT_METHOD if method_default == "default" else method_default
+    note = method_note or "; gradient is the paper's"
+    parser.add_argument("--method", default=default, choices=tuple(METHODS),
+                        help=f"attribution method (default {DEFAULT_METHOD}{note})")
+    parser.add_argument("--reference", default=DEFAULT_REFERENCE,
+                        help=f"what contributions are measured against: {' or '.join(REFERENCES)} (of the recording), "
+                             f"or one comma-separated value per feature, 29 for the 5x5 grid (default {DEFAULT_REFERENCE}"
+                             f"{reference_note})")
 
 
 class ConfigScope(NamedTuple):

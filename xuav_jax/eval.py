@@ -69,37 +69,5 @@ def main(argv: list[str] | None = None) -> int:
     return cli.main(run, build_parser(), argv)
 
 
-
-def recording_for(scene: str, recording: str | None = None, checkpoint: str | None = None, episodes: int = 100,
-                  seed: int = 0, overrides=(), episode: int | None = None) -> tuple[dict, Path, str]:
-    """``(recording, its path, the policy file to explain it with)`` for the explaining commands:
-    the default recording (``runs/eval/<scene>/episodes.npz``) is flown again, same seed and same
-    flights, when it is missing or was flown by other weights than the policy that will explain it
-    (:func:`xuav_jax.explain.sources.find`)."""
-    from xuav_jax import tree
-    from xuav_jax.config import Config
-    from xuav_jax.explain import sources
-    from xuav_jax.flight.table import evaluate
-    from xuav_jax.sim.env import EnvConfig
-
-    config = tree.apply(Config(env=EnvConfig(scene=scene)), overrides, allowed=("env.",)).env
-    rec, path, chosen, why = sources.find(scene, recording, checkpoint, config.camera.layout)
-    if not why:
-        return rec, path, chosen
-    cli.writable_folder(path.parent)  # before the evaluation is flown
-    what = "" if episode is None else f" to re-simulate episode {episode}"
-    reason = {"missing": f"no recording at {path}",
-              "other grid": f"the recording at {path} is of another depth grid than {config.camera.layout}"
-              }.get(why, f"the recording at {path} was flown by other weights than {chosen}")
-    print(f"{reason}: re-running the evaluation ({episodes} episodes, seed {seed}){what} ...", file=sys.stderr)
-    cli.remove_stale_temps(path)
-    if why == "other grid":  # the policy the recording names flew another grid: the one asked for, or the shipped one
-        from xuav_jax.flight.policy import default_policy
-
-        chosen = checkpoint or str(default_policy())
-    evaluate(config, episodes, seed, "sac", chosen if why != "missing" else checkpoint, path.parent, quiet=True, plot=False)
-    return sources.read(path), path, chosen
-
-
 if __name__ == "__main__":
     sys.exit(main())

@@ -4,15 +4,19 @@
 fsyncs it, gives it the usual mode (``0o666`` less the umask, 0644 by default) and
 ``os.replace``s it over the target, so a kill at any moment leaves the previous file or none.
 A kill between the write and the replace leaves the temp file, which each command removes on
-its next start.
+its next start (:func:`remove_stale_temps`).  :func:`writable_folder` checks, before the work,
+that the results can be written where they go.
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import tempfile
 from pathlib import Path
+
+from xuav_jax.errors import UsageError
 
 
 def _umask() -> int:
@@ -133,3 +137,40 @@ def portable_command(module: str, argv) -> str:
         return portable(text) if os.path.isabs(text) else text
 
     return shlex.join(["python", "-m", module, *(arg(str(a)) for a in argv)])
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = Path(os.path.abspath(path))
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def writable_folder(path, what: str | None = None) -> Path:
+    """``path`` if it is, or can be made, a folder this process can write files in; else a
+    ``UsageError`` naming it.  Creates nothing (a probe file in the nearest existing folder is
+    removed at once): call it before the work, make the folder when the first file is written."""
+    path = Path(path)
+    name = what or str(path)
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise UsageError(f"cannot write to {name}: {base} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=base, prefix=".xuav-write-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise UsageError(f"cannot write to {name}: {base} is not writable ({e.strerror or e})") from None
+    return path
+
+
+def remove_stale_temps(*outputs) -> None:
+    """Remove the temporary files a killed atomic write of ``outputs`` left (``.<name>.*.tmp*``)."""
+    for out in outputs:
+        out = Path(out)
+        if out.parent.is_dir():
+            for stale in out.parent.glob(f".{glob.escape(out.name)}.*.tmp*"):
+                try:
+                    stale.unlink()
+                except OSError:
+                    pass

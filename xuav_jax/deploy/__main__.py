@@ -32,7 +32,7 @@ from pathlib import Path
 from xuav_jax import cli
 from xuav_jax.files import portable
 from xuav_jax.cli import OneLineParser, UsageError
-from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
+from xuav_jax.explain.attribution import DEFAULT_METHOD
 
 OWN = {"env.scene": "the recording (--replay) or --scenes (--check)", "env.scene_seed": "the recording (--replay)"}
 
@@ -89,11 +89,8 @@ def build_parser() -> OneLineParser:
                    help="--replay: camera rate in Hz (default 10, the paper's)")
     p.add_argument("--fast", action="store_true", help="--replay: feed frames as fast as possible, not at --rate")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the recording's, else the shipped one)")
-    p.add_argument("--method", default=None, choices=tuple(METHODS),
-                   help=f"attribution (default {DEFAULT_METHOD}; --image: gradient, the paper's, which needs no reference)")
-    p.add_argument("--reference", default=DEFAULT_REFERENCE,
-                   help=f"{' or '.join(REFERENCES)} of the replayed recording, or one comma-separated value per "
-                        f"feature, 29 for the 5x5 grid (default {DEFAULT_REFERENCE}; --image: vacant or the values)")
+    cli.add_attribution_arguments(p, None, method_note="; --image: gradient, the paper's, which needs no reference",
+                                  reference_note="; --image: vacant or the values")
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="frames per explained window (default 5 = 0.5 s at 10 Hz)")
     p.add_argument("--seed", type=cli.seed, default=0, help="--check: seed of the flights")

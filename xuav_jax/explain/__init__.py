@@ -2,7 +2,9 @@
 
 ``python -m xuav_jax.explain --episode 2 --window 91 [--method ...]`` is the command; the
 pieces are :mod:`attribution` (the methods, their registry and references, window mean),
-:mod:`classes` (Fig. 2), :mod:`text` (IV-A) and :mod:`visual` (IV-B).
+:mod:`classes` (Fig. 2, and the held classes of steady windows), :mod:`text` (IV-A),
+:mod:`visual` (IV-B), :mod:`sources` (the recording and policy an explanation reads, flown when
+missing) and :mod:`trust` (the trust suite's metrics).
 """
 
 from __future__ import annotations
@@ -12,15 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from xuav_jax.explain.classes import (
-    NONE,
-    ClassConfig,
-    classify_velocity,
-    classify_yaw,
-    velocity_command,
-    yaw_rate_command_deg,
-)
-from xuav_jax.explain.text import explanation_line
+from xuav_jax.explain.classes import HELD, NONE, ClassConfig, is_paper_window, paper_classes, window_classes
+from xuav_jax.explain.text import explanation_line, held_line
 from xuav_jax.sim import features
 
 DEFAULT_WINDOW = 5  # steps: 0.5 s at 10 Hz (paper IV)
@@ -34,21 +29,27 @@ class WindowExplanation:
     size: int
     gradients: np.ndarray  # (2, F) window-mean attribution (the paper's gradient by default)
     values: np.ndarray  # (F,) features at the window's first step
-    classes: dict  # action name -> class
+    classes: dict  # action name -> class (the paper's, or Held / - in a steady window)
     chosen: dict  # action name -> chosen feature indices
     lines: list  # the textual explanation, one line per action
     layout: features.FeatureLayout = features.DEFAULT_LAYOUT  # the depth grid: names the features
 
     @property
     def distinguishable(self) -> bool:
-        """Whether any action of the window has a class other than ``-``."""
-        return any(c != NONE for c in self.classes.values())
+        """Whether the paper explains the window: some action has a Fig. 2 class."""
+        return is_paper_window(self.classes)
+
+    @property
+    def steady(self) -> bool:
+        """Whether the window is steady: no Fig. 2 class, and some action held."""
+        return not self.distinguishable and HELD in self.classes.values()
 
     def to_json(self) -> dict:
         names = self.layout.names
         return {
             "window": [self.start, self.start + self.size - 1],
             "classes": self.classes,
+            "paper_window": self.distinguishable,
             "text": self.lines,
             "chosen": {k: [names[i] for i in v] for k, v in self.chosen.items()},
             "feature_values": dict(zip(names, map(float, self.values))),
@@ -57,21 +58,24 @@ class WindowExplanation:
         }
 
 
-def action_classes(actions: np.ndarray, cfg: ClassConfig = ClassConfig()) -> dict:
-    """Fig. 2 class of each action over a window: ``actions`` (window, 2) -> {name: class}."""
-    actions = np.asarray(actions)
-    return {
-        features.ACTION_NAMES[0]: classify_velocity(velocity_command(actions[:, 0]), cfg),
-        features.ACTION_NAMES[1]: classify_yaw(yaw_rate_command_deg(actions[:, 1]), cfg),
-    }
+action_classes = paper_classes
+"""Fig. 2 class of each action over a window (:func:`xuav_jax.explain.classes.paper_classes`)."""
 
 
 def distinguishable_windows(actions: np.ndarray, size: int = DEFAULT_WINDOW, step: int = 1,
                             cfg: ClassConfig = ClassConfig()) -> list[int]:
-    """First steps ``W`` (every ``step``-th) of the windows of ``actions`` (T, 2) with a
-    distinguishable action."""
+    """First steps ``W`` (every ``step``-th) of the windows of ``actions`` (T, 2) the paper
+    explains (some action with a Fig. 2 class)."""
     return [w for w in range(0, len(actions) - size + 1, step)
-            if any(c != NONE for c in action_classes(actions[w:w + size], cfg).values())]
+            if is_paper_window(paper_classes(actions[w:w + size], cfg))]
+
+
+def steady_windows(actions: np.ndarray, size: int = DEFAULT_WINDOW, step: int = 1,
+                   cfg: ClassConfig = ClassConfig()) -> list[int]:
+    """First steps ``W`` (every ``step``-th) of the steady windows of ``actions`` (T, 2): no
+    Fig. 2 class, some action held (:func:`xuav_jax.explain.classes.window_classes`)."""
+    return [w for w in range(0, len(actions) - size + 1, step)
+            if HELD in window_classes(actions[w:w + size], cfg).values()]
 
 
 def nearest_windows(starts: list[int], w: int) -> list[int]:
@@ -82,14 +86,18 @@ def nearest_windows(starts: list[int], w: int) -> list[int]:
 
 
 def explain_window(attribute: Callable, obs: np.ndarray, actions: np.ndarray, start: int, size: int = DEFAULT_WINDOW,
-                   cfg: ClassConfig = ClassConfig(), layout: features.FeatureLayout = features.DEFAULT_LAYOUT
-                   ) -> WindowExplanation:
+                   cfg: ClassConfig = ClassConfig(), layout: features.FeatureLayout = features.DEFAULT_LAYOUT,
+                   contributions: bool = False) -> WindowExplanation:
     """Explain steps ``start .. start + size - 1`` of one episode.
 
     ``obs`` (T, F) and ``actions`` (T, 2) are the episode's recording, of the depth grid
     ``layout`` (the env's, ``env.layout``; ``ValueError`` if ``F`` is not its feature count);
     ``attribute`` maps the window's observations (size, F) to its attribution (2, F), e.g.
-    :func:`xuav_jax.explain.attribution.make_attribution`.
+    :func:`xuav_jax.explain.attribution.make_attribution`.  A window the paper explains gets
+    its classes and lines; a steady one gets :data:`HELD` classes, whose lines name the features
+    that hold each held action (:func:`xuav_jax.explain.text.held_line`) when ``contributions``
+    says the attribution is a signed contribution against a reference (every method but the
+    gradient), and no features otherwise.
     """
     if np.shape(obs)[-1] != layout.num_features:
         raise ValueError(f"observations of {np.shape(obs)[-1]} features do not fit the {layout} depth grid "
@@ -97,10 +105,13 @@ def explain_window(attribute: Callable, obs: np.ndarray, actions: np.ndarray, st
     sl = slice(start, start + size)
     grads = np.asarray(attribute(obs[sl]))
     values = np.asarray(obs[start])
-    classes = action_classes(actions[sl], cfg)
+    classes = window_classes(actions[sl], cfg)
     lines, chosen = [], {}
     for row, name in zip(grads, features.ACTION_NAMES):
-        line, idx = explanation_line(name, classes[name], row, values, layout)
+        if classes[name] == HELD:
+            line, idx = held_line(name, row, values, layout, contributions)
+        else:
+            line, idx = explanation_line(name, classes[name], row, values, layout)
         lines.append(line)
         chosen[name] = idx
     return WindowExplanation(start, size, grads, values, classes, chosen, lines, layout)

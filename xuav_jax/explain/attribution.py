@@ -54,6 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from xuav_jax.flight.recording import recording_mean  # noqa: F401  (the reference "mean" of a recording)
 from xuav_jax.sim import features
 
 
@@ -190,15 +191,6 @@ def reference_vector(name_or_values, recording_mean: np.ndarray,
         names = f" ({layout.names[0]} .. {layout.names[-1]})" if layout is not None else ""
         raise ValueError(f"a reference needs {n} finite numbers, one per feature{names}, got {values.size}")
     return values.astype(np.float32)
-
-
-def recording_mean(obs: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """Mean (F,) of the recorded features over every step of every episode (padding left out).
-
-    ``obs`` (T, N, F) time-major as ``python -m xuav_jax.eval`` writes it, ``length`` (N,).
-    """
-    valid = np.arange(obs.shape[0])[:, None] < np.asarray(length)[None, :]
-    return np.asarray(obs, np.float64)[valid].mean(axis=0)
 
 
 # ------------------------------------------------------------------ windows

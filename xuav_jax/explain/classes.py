@@ -5,6 +5,15 @@ window relative to its first step; then *rapid* or *gradual* from the change bet
 window's first and last step.  Yaw rate: a turn only if the yaw-rate command keeps one sign
 and at least ``yaw_min_deg_s`` in size at every step; then *rapid* or *gradual* from its mean
 size.  Anything else is ``-`` (no distinguishable change).
+
+Beyond the paper, which explains only windows with a class, a window whose actions are all
+``-`` is *steady* where the command is held, read with the same thresholds: the velocity is
+held (:data:`HELD`) when its command stays within ``velocity_min_change`` (0.2 m/s) of the
+window's first step at every step (no step is a distinguishable change from the first), the
+heading is held when the yaw-rate command is smaller than ``yaw_min_deg_s`` (5 deg/s) in size at
+every step (no step could belong to a turn).  A held action is always ``-`` to the paper; an
+action that is neither (a wavering command) stays ``-``.  :func:`window_classes` gives a
+window's classes: the paper's when it has one, else the held ones.
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ import numpy as np
 from xuav_jax.sim import features
 
 NONE = "-"
+HELD = "Held"
 VELOCITY_CLASSES = ("Rapid Increase", "Gradual Increase", NONE, "Gradual Decrease", "Rapid Decrease")
 YAW_CLASSES = ("Rapid Turn to Left", "Gradual Turn to Left", NONE, "Gradual Turn to Right", "Rapid Turn to Right")
 
@@ -68,8 +78,45 @@ def classify_yaw(w_deg: np.ndarray, cfg: ClassConfig = ClassConfig()) -> str:
     return NONE
 
 
+def velocity_held(v: np.ndarray, cfg: ClassConfig = ClassConfig()) -> bool:
+    """Whether velocity commands ``v`` (window,) in m/s stay within ``velocity_min_change`` of the first."""
+    v = np.asarray(v, np.float64)
+    return bool(np.all(np.abs(v - v[0]) < cfg.velocity_min_change))
+
+
+def heading_held(w_deg: np.ndarray, cfg: ClassConfig = ClassConfig()) -> bool:
+    """Whether yaw-rate commands ``w_deg`` (window,) in deg/s stay below ``yaw_min_deg_s`` in size."""
+    return bool(np.all(np.abs(np.asarray(w_deg, np.float64)) < cfg.yaw_min_deg_s))
+
+
+def paper_classes(actions: np.ndarray, cfg: ClassConfig = ClassConfig()) -> dict:
+    """Fig. 2 class of each action over a window: ``actions`` (window, 2) in [-1, 1] -> {name: class}."""
+    actions = np.asarray(actions)
+    return {
+        features.ACTION_NAMES[0]: classify_velocity(velocity_command(actions[:, 0]), cfg),
+        features.ACTION_NAMES[1]: classify_yaw(yaw_rate_command_deg(actions[:, 1]), cfg),
+    }
+
+
+def is_paper_window(classes: dict) -> bool:
+    """Whether the paper explains a window of these classes: some action has a Fig. 2 class."""
+    return any(c not in (NONE, HELD) for c in classes.values())
+
+
+def window_classes(actions: np.ndarray, cfg: ClassConfig = ClassConfig()) -> dict:
+    """The classes of a window ``actions`` (window, 2): the paper's (:func:`paper_classes`) when
+    some action has one, else :data:`HELD` for each held action and ``-`` for the others."""
+    classes = paper_classes(actions, cfg)
+    if is_paper_window(classes):
+        return classes
+    actions = np.asarray(actions)
+    held = (velocity_held(velocity_command(actions[:, 0]), cfg), heading_held(yaw_rate_command_deg(actions[:, 1]), cfg))
+    return {name: HELD if h else NONE for name, h in zip(features.ACTION_NAMES, held)}
+
+
 def sign_of(action_class: str) -> int:
-    """+1 for an increase / right turn, -1 for a decrease / left turn, 0 for ``-``."""
-    if action_class == NONE:
+    """+1 for an increase / right turn, -1 for a decrease / left turn, 0 for ``-`` and :data:`HELD`
+    (a held action's direction is read from its attribution: :func:`xuav_jax.explain.text.held_sign`)."""
+    if action_class in (NONE, HELD):
         return 0
     return 1 if ("Increase" in action_class or "Right" in action_class) else -1

@@ -87,3 +87,28 @@ def explanation_line(action_name: str, action_class: str, gradients: np.ndarray,
     if not chosen:
         return f"{action_name} Action : {action_class}", []
     return f"{action_name} Action : {action_class} Due to : {describe(chosen, values, layout)}", chosen
+
+
+def held_sign(attribution: np.ndarray) -> int:
+    """The direction a held action is held in, away from the reference: the sign of its summed
+    contributions (F,) (+1 when they sum to zero or more)."""
+    return 1 if float(np.sum(np.asarray(attribution, np.float64))) >= 0 else -1
+
+
+def held_line(action_name: str, attribution: np.ndarray, values: np.ndarray,
+              layout: features.FeatureLayout = features.DEFAULT_LAYOUT, contributions: bool = True) -> tuple[str, list[int]]:
+    """The line of a held action (:data:`xuav_jax.explain.classes.HELD`), in the paper's form:
+    ``Velocity Action : Held Due to : Vacant at Grid (3,3), Grid (2,3) and Relative Yaw``.
+
+    ``attribution`` (F,) is the window's signed contribution of each feature against the
+    method's reference; the features that hold the action where it is are the top 3 that push
+    it the way all of them together do (:func:`held_sign`), away from where the reference would
+    put it.  Without ``contributions`` (the gradient: a slope, not a contribution) no feature is
+    named.  Returns the line and the chosen feature indices.
+    """
+    if not contributions:
+        return f"{action_name} Action : Held", []
+    chosen = top_features(attribution, held_sign(attribution))
+    if not chosen:
+        return f"{action_name} Action : Held", []
+    return f"{action_name} Action : Held Due to : {describe(chosen, values, layout)}", chosen

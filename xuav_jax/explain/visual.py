@@ -11,7 +11,9 @@ every low-resolution ray is also a ray of the high-resolution image (pixel ``(i,
 ``(u*i + u//2, u*j + u//2)``).  For each chosen depth feature that marks an obstacle, the
 pixel of its cell whose depth equals the feature's depth is the seed; neighbouring pixels
 join while the depth stays continuous (:func:`flood_fill`); the structure is coloured by
-depth with a colormap.
+depth with a colormap.  A chosen depth feature read as vacant (nothing within range in its
+cell) is drawn too: its cell's vacant pixels in :data:`VACANT_COLOUR` inside a frame, labelled
+``Vacant``, so that "nothing ahead" is visibly the reason (:func:`vacant_cells`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,10 @@ import numpy as np
 from xuav_jax.explain.text import is_obstacle
 from xuav_jax.files import save_figure, save_image
 from xuav_jax.sim import depth, features
+
+
+VACANT_COLOUR = (0.0, 0.78, 0.33)
+"""RGB of the vacant pixels of a chosen vacant cell (green, apart from the sky blue of other vacant pixels)"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,16 +142,31 @@ def segments(image: np.ndarray, chosen: list[int], values: np.ndarray, cfg: Visu
     return out
 
 
+def vacant_cells(chosen: list[int], values: np.ndarray, layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> list[int]:
+    """The chosen depth features (indices of ``layout``) read as vacant (:func:`text.is_obstacle` false)."""
+    return [i for i in chosen if layout.is_depth(i) and not is_obstacle(values[i])]
+
+
+def _cell_box(index: int, shape: tuple[int, int], layout: features.FeatureLayout) -> tuple[int, int, int, int]:
+    """Pixel rows ``r0:r1`` and columns ``c0:c1`` of depth feature ``index``'s cell in an image of ``shape``."""
+    h, w = shape
+    r, c = layout.depth_cell(index)
+    return (r - 1) * h // layout.rows, r * h // layout.rows, (c - 1) * w // layout.cols, c * w // layout.cols
+
+
 def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: str, lines: list[str] | None = None,
                 depth_range: float = features.DEPTH_RANGE, fov_deg: tuple[float, float] = (110.0, 70.0),
-                layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> None:
+                layout: features.FeatureLayout = features.DEFAULT_LAYOUT, vacant: list[int] = ()) -> None:
     """The depth image with ``layout``'s grid and the flood-filled obstacles coloured by depth.
 
     Vacant pixels (nothing within range) are sky blue, other depths grey (darker = nearer),
-    highlighted obstacles in a colormap by depth; pixels are drawn at the camera's angular
-    aspect (``fov_deg`` over the image shape), so the picture has the 110 x 70 deg field.
+    highlighted obstacles in a colormap by depth; the cells of the chosen vacant features
+    ``vacant`` (:func:`vacant_cells`) have their vacant pixels in :data:`VACANT_COLOUR`, framed and
+    labelled; pixels are drawn at the camera's angular aspect (``fov_deg`` over the image
+    shape), so the picture has the 110 x 70 deg field.
     """
     import matplotlib
+    import matplotlib.patches
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -164,6 +185,17 @@ def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: st
         im = ax.imshow(np.where(union, image, np.nan), cmap="turbo_r", vmin=0, vmax=depth_range,
                        interpolation="nearest", aspect=aspect)
         fig.colorbar(im, ax=ax, fraction=0.03, pad=0.02, label="depth of highlighted obstacle (m)")
+    for i in vacant:
+        r0, r1, c0, c1 = _cell_box(i, image.shape, layout)
+        cell = np.full(image.shape, np.nan)
+        cell[r0:r1, c0:c1] = np.where(np.isfinite(image[r0:r1, c0:c1]), np.nan, 1.0)
+        ax.imshow(cell, cmap=matplotlib.colors.ListedColormap([VACANT_COLOUR]), vmin=0, vmax=1,
+                  interpolation="nearest", aspect=aspect)
+        ax.add_patch(matplotlib.patches.Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0, r1 - r0, fill=False,
+                                                  edgecolor=VACANT_COLOUR, lw=2.5))
+        r, c = layout.depth_cell(i)
+        ax.text((c0 + c1) / 2 - 0.5, (r0 + r1) / 2 - 0.5, f"Vacant\nGrid ({r},{c})", color="k", ha="center",
+                va="center", fontsize=10, weight="bold", bbox=dict(facecolor="w", alpha=0.6, lw=0))
     for k in range(1, layout.cols):
         ax.axvline(k * w / layout.cols - 0.5, color="k", lw=0.8, ls="--")
     for k in range(1, layout.rows):
@@ -211,11 +243,12 @@ def plot_gradients(grads: np.ndarray, chosen: dict[str, list[int]], classes: dic
 
 
 def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: float = features.DEPTH_RANGE,
-               layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> np.ndarray:
+               layout: features.FeatureLayout = features.DEFAULT_LAYOUT, vacant: list[int] = ()) -> np.ndarray:
     """The visual explanation as an RGB array (H, W, 3) uint8, without a figure (fast path).
 
     Same encoding as :func:`plot_visual`: vacant sky blue, depth in grey (darker = nearer),
-    highlighted obstacles coloured by depth (turbo), ``layout``'s grid in black.
+    highlighted obstacles coloured by depth (turbo), the chosen vacant cells' vacant pixels in
+    :data:`VACANT_COLOUR`, ``layout``'s grid in black.
     """
     import matplotlib
 
@@ -230,6 +263,10 @@ def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: flo
     if union.any():
         colours = matplotlib.colormaps["turbo_r"](np.clip(image[union] / depth_range, 0.0, 1.0))[:, :3]
         rgb[union] = colours
+    for i in vacant:
+        r0, r1, c0, c1 = _cell_box(i, image.shape, layout)
+        block = rgb[r0:r1, c0:c1]
+        block[~finite[r0:r1, c0:c1]] = VACANT_COLOUR
     for k in range(1, layout.cols):
         rgb[:, k * w // layout.cols] = 0.0
     for k in range(1, layout.rows):

@@ -35,6 +35,16 @@ def layout(rec: dict) -> features.FeatureLayout:
     return features.FeatureLayout(int(rec.get("grid_rows", d.rows)), int(rec.get("grid_cols", d.cols)))
 
 
+def recording_mean(obs: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Mean (F,) float64 of the recorded features over every step of every episode (padding left
+    out): the attribution reference ``mean`` of explanations of this recording.
+
+    ``obs`` (T, N, F) time-major as ``python -m xuav_jax.eval`` writes it, ``length`` (N,).
+    """
+    valid = np.arange(obs.shape[0])[:, None] < np.asarray(length)[None, :]
+    return np.asarray(obs, np.float64)[valid].mean(axis=0)
+
+
 def check_layout(rec: dict, want: features.FeatureLayout, path) -> None:
     """``RecordingError`` unless the recording is of the ``want`` depth grid (the env's)."""
     have = layout(rec)

@@ -24,7 +24,6 @@ from pathlib import Path
 
 from xuav_jax import cli
 from xuav_jax.cli import OneLineParser, UsageError
-from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
 from xuav_jax.files import portable
 from xuav_jax.scenes.layout import SCENE_KINDS
 
@@ -49,11 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="which evaluation recording")
     p.add_argument("--episode", type=cli.integer(0, None, "--episode"), default=0,
                    help="the flight the page opens on, and the one --video renders")
-    p.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
-                   help=f"attribution method of the explanations (default {DEFAULT_METHOD}; gradient is the paper's)")
-    p.add_argument("--reference", default=DEFAULT_REFERENCE,
-                   help=f"what contributions are measured against: {' or '.join(REFERENCES)} (of the recording), "
-                        f"or one comma-separated value per feature, 29 for the 5x5 grid (default {DEFAULT_REFERENCE})")
+    cli.add_attribution_arguments(p)
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
@@ -91,11 +86,12 @@ def _make(path: Path) -> Path:
     return path
 
 
-def _load(args):
-    """``(rec, recording path, checkpoint)`` as ``python -m xuav_jax.explain`` loads them."""
-    from xuav_jax.eval import recording_for
+def _load(args, env_config):
+    """``(rec, recording path, checkpoint)``: the recording of every flight (:func:`xuav_jax.explain.sources.recording_for`)."""
+    from xuav_jax.explain.sources import recording_for
 
-    return recording_for(args.scene, args.recording, args.checkpoint, args.episodes, args.seed, args.overrides)
+    return recording_for(env_config, args.recording, args.checkpoint, args.episodes, args.seed,
+                         notify=lambda message: print(message, file=sys.stderr))
 
 
 def _policy(checkpoint: str, layout):
@@ -160,7 +156,7 @@ def _run(args) -> int:
         except RendererError as e:
             raise UsageError(str(e)) from None
 
-    rec, rec_path, checkpoint = _load(args)
+    rec, rec_path, checkpoint = _load(args, env_config)
     n_eps = rec["obs"].shape[1]
     k = args.episode
     if k >= n_eps:
