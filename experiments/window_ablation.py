@@ -86,8 +86,8 @@ def run(args) -> int:
     out = Path(args.out)
     if not out.resolve().parent.is_dir():
         raise cli.UsageError(f"--out {out}: its folder does not exist")
-    ns = argparse.Namespace(scenes=list(T.SCENES), recordings=None, checkpoint=args.checkpoint)
-    recs, checkpoint = T.load_recordings(ns)
+    recs, checkpoint = T.load_recordings(list(T.SCENES), None, args.checkpoint,
+                                         notify=lambda message: print(message, file=sys.stderr))
     base = T.build_windows(recs, args.windows_per_scene, args.seed)
     params, _ = load_policy_params(checkpoint, features.NUM_FEATURES, features.NUM_ACTIONS)
     policy_fn, desc = load_policy("sac", checkpoint)

@@ -186,8 +186,9 @@ EXPLAIN = [
     (["--recording", "{files}/good.npz", "--out", "/proc/nope/x"], "cannot write to /proc/nope/x"),
     (["--recording", "{files}/good.npz", "--out", "/proc"], "cannot write to /proc: /proc is not writable"),
     (["--recording", "{files}/good.npz", "--out", "{files}/a_file/x"], "a_file is not a folder"),
-    (["--recording", "{files}/good.npz", "--all", "--out", "/proc/x"], "cannot write to /proc/x"),
-    (["--recording", "{files}/good.npz", "--all", "--out", "{files}/a_file/all"], "a_file is not a folder"),
+    (["--recording", "{files}/good.npz", "--episode", "1", "--out", "/proc/x"], "cannot write to /proc/x"),
+    (["--recording", "{files}/good.npz", "--episode", "1", "--out", "{files}/a_file/all"], "a_file is not a folder"),
+    (["--episode", "100"], "episode 100 is not in the evaluation of 100 episodes"),
     (["--recording", "{files}/nan_obs.npz"], "nan_obs.npz has non-finite obs (episode 0, step 0)"),
     (["--recording", "{files}/inf_action.npz"], "inf_action.npz has non-finite action (episode 2, step 1)"),
     (["--recording", "{files}/nan_xy.npz"], "nan_xy.npz has non-finite xy (episode 1, step 0)"),
@@ -357,7 +358,7 @@ def test_scenes(argv, message, capsys, files, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("argv, message", TRUST, ids=[" ".join(a) for a, _ in TRUST])
 def test_trust(argv, message, capsys, files, tmp_path, monkeypatch):
-    assert message in _run("xuav_jax.explain.trust", ["--out-dir", str(tmp_path / "cwd" / "results"), *argv], capsys, files,
+    assert message in _run("xuav_jax.explain.trust.__main__", ["--out-dir", str(tmp_path / "cwd" / "results"), *argv], capsys, files,
                            tmp_path, monkeypatch)
 
 

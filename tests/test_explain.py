@@ -6,9 +6,18 @@ import pytest
 
 from xuav_jax.explain import explain_window
 from xuav_jax.explain.attribution import make_window_gradients
-from xuav_jax.explain.classes import NONE, classify_velocity, classify_yaw, velocity_command
-from xuav_jax.explain.text import describe, explanation_line, top_features
-from xuav_jax.explain.visual import VisualConfig, flood_fill, seed_pixel
+from xuav_jax.explain.classes import (
+    HELD,
+    NONE,
+    classify_velocity,
+    classify_yaw,
+    heading_held,
+    velocity_command,
+    velocity_held,
+    window_classes,
+)
+from xuav_jax.explain.text import describe, explanation_line, held_line, top_features
+from xuav_jax.explain.visual import VACANT_COLOUR, VisualConfig, flood_fill, seed_pixel, vacant_cells, visual_rgb
 from xuav_jax.sim import features
 
 F = {name: i for i, name in enumerate(features.FEATURE_NAMES)}
@@ -97,6 +106,68 @@ def test_velocity_classes(v, expected):
 ])
 def test_yaw_classes(w, expected):
     assert classify_yaw(np.array(w, float)) == expected
+
+
+def test_held_classes_use_the_papers_thresholds():
+    assert velocity_held(np.array([3.0, 3.1, 2.9, 3.15, 2.85]))  # every step within 0.2 m/s of the first
+    assert not velocity_held(np.array([3.0, 3.1, 2.9, 3.25, 3.0]))  # one step 0.25 m/s away
+    assert heading_held(np.array([2.0, -4.9, 0.0, 4.9, 1.0]))  # every step under 5 deg/s
+    assert not heading_held(np.array([2.0, -5.0, 0.0, 1.0, 1.0]))
+    steady = np.zeros((5, 2))  # 4 m/s, no turn
+    assert window_classes(steady) == {"Velocity": HELD, "Yaw Rate": HELD}
+    wavering = steady.copy()
+    wavering[:, 1] = np.radians([3.0, -8.0, 2.0, 8.0, 0.0]) / features.OMEGA_MAX  # under and over 5 deg/s: neither
+    assert window_classes(wavering) == {"Velocity": HELD, "Yaw Rate": NONE}
+    turning = steady.copy()
+    turning[:, 1] = 0.3  # a gradual right turn: the paper's window, its classes unchanged
+    assert window_classes(turning) == {"Velocity": NONE, "Yaw Rate": "Gradual Turn to Right"}
+
+
+def test_held_line_names_what_holds_the_action_away_from_the_reference():
+    c = np.zeros(29)
+    c[F["Depth_33"]] = 0.30  # these hold the velocity up (the contributions sum positive)
+    c[F["Depth_23"]] = 0.20
+    c[F["Relative Yaw"]] = 0.10
+    c[F["Velocity"]] = -0.05
+    values = np.zeros(29)  # every cell vacant
+    line, chosen = held_line("Velocity", c, values)
+    assert line == "Velocity Action : Held Due to : Vacant at Grid (3,3), Grid (2,3) and Relative Yaw"
+    assert chosen == [F["Depth_33"], F["Depth_23"], F["Relative Yaw"]]
+    line, chosen = held_line("Yaw Rate", -c, values)  # held the other way: the negative ones
+    assert chosen == [F["Depth_33"], F["Depth_23"], F["Relative Yaw"]]
+    assert held_line("Velocity", c, values, contributions=False) == ("Velocity Action : Held", [])
+
+
+def test_explain_window_keeps_the_papers_lines_and_explains_steady_windows():
+    w = np.zeros((2, 29))
+    w[0, F["Depth_33"]] = 0.8
+    w[1, F["Relative Yaw"]] = -0.5
+    attribute = make_window_gradients(_linear_policy(w))
+    obs = np.full((10, 29), 0.1, np.float32)
+    steady = np.zeros((10, 2), np.float32)
+    e = explain_window(attribute, obs, steady, 2, contributions=True)
+    assert e.steady and not e.distinguishable and e.classes == {"Velocity": HELD, "Yaw Rate": HELD}
+    assert e.lines[0] == "Velocity Action : Held Due to : Obstacle at Grid (3,3)"
+    assert e.lines[1] == "Yaw Rate Action : Held Due to : Relative Yaw"
+    assert explain_window(attribute, obs, steady, 2).lines == ["Velocity Action : Held", "Yaw Rate Action : Held"]
+    turning = steady.copy()
+    turning[:, 1] = 0.3
+    e = explain_window(attribute, obs, turning, 2, contributions=True)
+    assert e.lines[0] == "Velocity Action : -" and e.distinguishable and not e.steady
+
+
+def test_chosen_vacant_cells_are_drawn():
+    image = np.full((45, 180), np.inf)
+    image[:, :36] = 8.0  # column 1 of the 5 x 5 grid: an obstacle; the rest vacant
+    values = np.zeros(29)
+    values[F["Depth_31"]] = 0.6
+    chosen = [F["Depth_33"], F["Depth_31"], F["Relative Yaw"]]
+    assert vacant_cells(chosen, values) == [F["Depth_33"]]
+    rgb = visual_rgb(image, {}, vacant=vacant_cells(chosen, values))
+    green = (np.array(VACANT_COLOUR) * 255).astype(np.uint8)
+    cell = rgb[19:26, 73:107]  # inside cell (3,3)
+    assert (cell == green).all(axis=-1).all()
+    assert not (rgb[:9, 73:107] == green).all(axis=-1).any()  # cell (1,3): vacant but not chosen, sky blue
 
 
 def test_velocity_command_scale():
@@ -191,22 +262,43 @@ def test_cli_method_and_reference_are_recorded(recording, tmp_path):
 
 
 @pytest.mark.slow
-def test_cli_steady_window_names_the_nearest_windows_with_an_action(recording, tmp_path):
-    from xuav_jax.explain import distinguishable_windows, nearest_windows
+def test_cli_steady_window_is_explained_and_names_the_nearest_paper_windows(recording, tmp_path):
+    from xuav_jax.explain import distinguishable_windows, nearest_windows, steady_windows
 
     with np.load(recording) as z:
         act = z["action"][:int(z["length"][0]), 0]
     moving = distinguishable_windows(act)
-    steady = next(w for w in range(len(act) - 4) if w not in moving)
+    steady = next(w for w in steady_windows(act) if w not in moving)
     r = _explain("--recording", str(recording), "--episode", "0", "--window", str(steady), "--no-plots",
                  "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
-    assert "Velocity Action : -" in r.stdout and "Yaw Rate Action : -" in r.stdout
+    assert "Action : Held Due to : " in r.stdout, r.stdout
     near = nearest_windows(moving, steady)
-    assert near and f"no distinguishable action in steps {steady}-{steady + 4}" in r.stdout
-    assert "nearest windows with one: " + " and ".join(f"--window {w} (steps {w}-{w + 4})" for w in near) in r.stdout
+    assert near and f"no Fig. 2 class in steps {steady}-{steady + 4} (the flight is steady there" in r.stdout
+    assert "nearest windows the paper explains: " + " and ".join(f"--window {w} (steps {w}-{w + 4})" for w in near) in r.stdout
     payload = json.loads((tmp_path / "explanation.json").read_text())
-    assert payload["nearest_distinguishable_windows"] == near
+    assert payload["nearest_distinguishable_windows"] == near and payload["steady"] and not payload["paper_window"]
+    assert "Held" in payload["classes"].values()
+
+
+@pytest.mark.slow
+def test_cli_without_a_window_prints_every_window_and_marks_the_papers(recording, tmp_path):
+    from xuav_jax.explain import distinguishable_windows
+
+    with np.load(recording) as z:
+        n = int(z["length"][1])
+        act = z["action"][:n, 1]
+    r = _explain("--recording", str(recording), "--episode", "1", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    rows = [line for line in r.stdout.splitlines() if line[:1] in ("*", " ") and "-" in line[2:11]
+            and line[2:11].strip()[:1].isdigit()]
+    assert len(rows) == n - 4
+    marked = [int(line[1:].split("-")[0]) for line in rows if line.startswith("*")]
+    assert marked == distinguishable_windows(act)
+    payload = json.loads((tmp_path / "windows.json").read_text())
+    assert [w["window"][0] for w in payload["windows"]] == list(range(n - 4))
+    assert [w["window"][0] for w in payload["windows"] if w["paper_window"]] == marked
+    assert any(w["steady"] for w in payload["windows"]), "a flight of the shipped policy holds its course somewhere"
 
 
 def test_nearest_windows():

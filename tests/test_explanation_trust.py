@@ -1,6 +1,7 @@
 """The trust suite: its faithfulness bar tells a faithful ranking from a random one, it runs end
 to end on a small recording, and bad input is one line and exit status 2."""
 
+import dataclasses
 import json
 
 import jax.numpy as jnp
@@ -8,7 +9,9 @@ import numpy as np
 import pytest
 
 from xuav_jax.explain import trust as T
+from xuav_jax.explain.trust.__main__ import main as trust_main
 from xuav_jax.explain.attribution import METHODS, make_batched_attribution
+from xuav_jax.explain.classes import HELD
 from xuav_jax.sim import features
 
 pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # the trust suite end to end on a small recording
@@ -67,6 +70,24 @@ def test_bars_and_choice():
     assert T.choose_default(results) == "b"
 
 
+def test_the_steady_bar_tells_the_holding_features_from_random_ones():
+    """Held actions of the toy policy: the three strong features hold the velocity up; their
+    occlusion attributions name them and beat random features, in the held direction."""
+    rng = np.random.default_rng(1)
+    w = _toy_windows(rng)
+    steady = dataclasses.replace(w, sign=np.zeros(len(w.win), np.float32), cls=[HELD] * len(w.win),
+                                 layout=features.DEFAULT_LAYOUT)
+    apply_fn = _toy_policy(rng)
+    occ = make_batched_attribution(apply_fn, "occlusion")
+    rows = np.asarray(occ(None, steady.obs, steady.references["mean"]))[steady.win, steady.act]
+    orders = np.stack([np.stack([rng.permutation(N) for _ in range(len(w.win))]) for _ in range(8)])
+    out, _ = T.steady_metrics(T.make_curves(apply_fn), None, steady, rows, orders,
+                              lambda x: np.asarray(occ(None, x, steady.references["mean"])), 0)
+    assert out["deletion"]["mean"]["k3_ratio"] >= 3.0 and out["deletion"]["mean"]["k3_beats_random"] >= 0.9
+    assert out["stability_1%"]["jaccard"] > 0.9
+    assert all(line.startswith("Velocity Action : Held Due to : ") for line in out["example_text"])
+
+
 def test_spearman_rows_and_jaccard():
     a = np.arange(29.0)[None]
     assert T.spearman_rows(a, a)[0] == pytest.approx(1.0)
@@ -98,9 +119,9 @@ def recording(small_recording):
 
 
 def test_suite_on_a_small_recording(recording, tmp_path):
-    code = T.main(["--scenes", "suburban", "--recordings", str(recording), "--windows-per-scene", "12",
-                   "--min-windows", "5", "--random-draws", "2", "--timing-repeats", "2", "--no-visual",
-                   "--out-dir", str(tmp_path), "--tag", "small"])
+    code = trust_main(["--scenes", "suburban", "--recordings", str(recording), "--windows-per-scene", "12",
+                       "--steady-windows-per-scene", "8", "--min-windows", "5", "--random-draws", "2",
+                       "--timing-repeats", "2", "--no-visual", "--out-dir", str(tmp_path), "--tag", "small"])
     assert code == 0
     report = json.loads((tmp_path / "small.json").read_text())
     labels = [label for label, _, _ in T.config_names(list(METHODS))]
@@ -112,7 +133,17 @@ def test_suite_on_a_small_recording(recording, tmp_path):
             assert len(r["deletion"][ref]["curves"]["random"]["insertion"]) == N
         assert set(r["xrl_bench"]) == {"AIM", "AUM", "PGI", "PGU", "RIS_max", "RIS_median"}
         assert set(r["stability"]) == {"1%", "5%"} and "cascade_full" in r["randomisation"]
+        if METHODS[r["method"]].uses_reference:  # the steady windows' held actions, beside the paper's
+            s = r["steady"]
+            assert s["windows"] == report["steady_windows"] == 8 and s["held_actions"] >= 8
+            for ref in ("mean", "vacant"):
+                assert 0.0 <= s["deletion"][ref]["k3_beats_random"] <= 1.0 and s["deletion"][ref]["k3_ratio"] > 0
+            assert 0.0 <= s["stability_1%"]["jaccard"] <= 1.0
+            assert all(line.split(" : ")[1].startswith("Held") for line in s["example_text"])
+        else:
+            assert "steady" not in r
     table = (tmp_path / "small.md").read_text()
+    assert "Steady windows" in table
     assert all(f"`{label}`" in table for label in labels)
     for name in ("small_deletion.png", "small_insertion.png"):
         assert (tmp_path / name).stat().st_size > 1000

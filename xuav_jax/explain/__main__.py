@@ -90,6 +90,8 @@ def _run(args) -> int:
     cli.writable_folder(out)  # before the recording is read or flown; made when the first file is written
     method = get_method(args.method)
     layout = env_config.camera.layout
+    if method.uses_reference:
+        parse_reference(args.reference, None, layout)  # a bad --reference: before a flight
     env = functools.lru_cache(maxsize=1)(lambda: make_env(env_config))  # built once: for a flight and the visual
     rec, rec_path, checkpoint, (index,) = episodes_for(
         env_config, [k], args.recording, args.checkpoint, args.episodes, args.seed,

@@ -156,14 +156,16 @@ def recording_for(config: EnvConfig, recording: str | None = None, checkpoint: s
     return read(path), path, flown or str(default_policy())
 
 
-def recorded_mean(config: EnvConfig, checkpoint: str, episodes: int, seed: int, record: Path = TABLE_RECORD) -> list | None:
+def recorded_mean(config: EnvConfig, checkpoint: str, episodes: int, seed: int, record: Path | None = None) -> list | None:
     """The recording mean (F,) of the ``episodes``-episode evaluation of ``seed`` by the weights in
     ``checkpoint`` on ``config``'s committed scene, as the Table I record holds it (a row of the
-    same scene, seed, episode count and weights, flown with the default env settings), or None."""
-    if config != EnvConfig(scene=config.scene) or not Path(record).is_file():
+    same scene, seed, episode count and weights, flown with the default env settings), or None.
+    ``record``: the record to read (default :data:`TABLE_RECORD`)."""
+    record = Path(record if record is not None else TABLE_RECORD)
+    if config != EnvConfig(scene=config.scene) or not record.is_file():
         return None
     try:
-        rows = json.loads(Path(record).read_text()).get("rows", [])
+        rows = json.loads(record.read_text()).get("rows", [])
     except (OSError, ValueError, AttributeError):
         return None
     sha = digest(checkpoint) if Path(checkpoint).is_file() else None

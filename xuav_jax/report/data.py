@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from xuav_jax.explain import DEFAULT_WINDOW, WindowExplanation, explain_window
-from xuav_jax.explain.attribution import DEFAULT_METHOD, METHODS
-from xuav_jax.explain.classes import VELOCITY_CLASSES, YAW_CLASSES
+from xuav_jax.explain.attribution import DEFAULT_METHOD, METHODS, get_method
+from xuav_jax.explain.classes import HELD, VELOCITY_CLASSES, YAW_CLASSES
 from xuav_jax.explain.text import OBSTACLE_MIN_VALUE  # noqa: E402  # noqa: E402  (the attribution methods --method accepts)
 from xuav_jax.sim import features
 
@@ -30,6 +30,9 @@ OUTCOME_COLOURS = {"success": "#1565c0", "crash": "#d32f2f", "time_limit": "#ff8
 """the top view's colours, as in :func:`xuav_jax.eval.plot_topview` (Fig. 4)"""
 
 TABLE_OUTCOMES = ("success", "crash", "time_limit", "out_of_bounds")
+PAGE_VELOCITY_CLASSES = VELOCITY_CLASSES + (HELD,)
+"""the classes the page shows: Fig. 2's and Held (a steady window's, xuav_jax.explain.classes)"""
+PAGE_YAW_CLASSES = YAW_CLASSES + (HELD,)
 """Table I's columns (:data:`xuav_jax.eval.TABLE_COLUMNS`) by outcome name"""
 
 _CHUNK = 1024  # windows per attribution call: one compiled shape whatever the recording
@@ -63,9 +66,11 @@ def explain_episodes(policy_fn, rec: dict, episodes, method: str = DEFAULT_METHO
                      layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> dict[int, list[WindowExplanation]]:
     """Every window of each episode in ``episodes``: ``{k: [window W = 0 .. L - size]}``.
 
-    One batched attribution call for all windows, then :func:`explain_window` per window;
-    ``layout`` is the recording's depth grid (the env's).
+    One batched attribution call for all windows, then :func:`explain_window` per window (steady
+    windows get their held classes, explained when the method measures contributions against a
+    reference); ``layout`` is the recording's depth grid (the env's).
     """
+    contributions = get_method(method).uses_reference
     spans, stacks = [], []
     for k in episodes:
         length = int(rec["length"][k])
@@ -81,8 +86,8 @@ def explain_episodes(policy_fn, rec: dict, episodes, method: str = DEFAULT_METHO
     for k, n in spans:
         length = int(rec["length"][k])
         obs, act = rec["obs"][:length, k], rec["action"][:length, k]
-        out[k] = [explain_window(lambda _window, g=attributions[at + w]: g, obs, act, w, size, layout=layout)
-                  for w in range(n)]
+        out[k] = [explain_window(lambda _window, g=attributions[at + w]: g, obs, act, w, size, layout=layout,
+                                 contributions=contributions) for w in range(n)]
         at += n
     return out
 
@@ -235,7 +240,7 @@ def payload(rec: dict, explained: dict[int, list[WindowExplanation]], model, met
         wins = explained.get(k, [])
         for e in wins:
             grads.append(e.gradients)
-            cls.append([VELOCITY_CLASSES.index(e.classes["Velocity"]), YAW_CLASSES.index(e.classes["Yaw Rate"])])
+            cls.append([PAGE_VELOCITY_CLASSES.index(e.classes["Velocity"]), PAGE_YAW_CLASSES.index(e.classes["Yaw Rate"])])
             row = np.full((features.NUM_ACTIONS, 3), -1, np.int8)
             for a, name in enumerate(features.ACTION_NAMES):
                 row[a, :len(e.chosen[name])] = e.chosen[name]
@@ -276,8 +281,8 @@ def payload(rec: dict, explained: dict[int, list[WindowExplanation]], model, met
         "table": table_row(rec),
         "feature_names": list(layout.names),
         "action_names": list(features.ACTION_NAMES),
-        "velocity_classes": list(VELOCITY_CLASSES),
-        "yaw_classes": list(YAW_CLASSES),
+        "velocity_classes": list(PAGE_VELOCITY_CLASSES),
+        "yaw_classes": list(PAGE_YAW_CLASSES),
         "lines": list(lines),
         "outcome_colours": OUTCOME_COLOURS,
         "constants": {"v_max": features.V_MAX, "omega_max": features.OMEGA_MAX, "depth_range": features.DEPTH_RANGE,

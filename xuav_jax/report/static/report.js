@@ -376,7 +376,8 @@
   tl.addEventListener("pointerup", () => { dragging = false; });
 
   const CLASS_COLOURS = { "Rapid Increase": "#1b5e20", "Gradual Increase": "#81c784", "Gradual Decrease": "#ef9a9a", "Rapid Decrease": "#b71c1c",
-    "Rapid Turn to Left": "#4a148c", "Gradual Turn to Left": "#ce93d8", "Gradual Turn to Right": "#ffcc80", "Rapid Turn to Right": "#e65100" };
+    "Rapid Turn to Left": "#4a148c", "Gradual Turn to Left": "#ce93d8", "Gradual Turn to Right": "#ffcc80", "Rapid Turn to Right": "#e65100",
+    "Held": "#b0bec5" };
   const timelineBase = document.createElement("canvas"); // the episode's curves and bands, drawn once
   timelineBase.width = tl.width; timelineBase.height = tl.height;
   function drawTimelineBase(k) {
