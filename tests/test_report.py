@@ -80,6 +80,13 @@ def test_page_is_self_contained_and_holds_the_explanations(recording, outputs):
     for a, name in enumerate(features.ACTION_NAMES):
         assert [int(c) for c in arrays["chosen"][i, a] if c >= 0] == e.chosen[name]
     np.testing.assert_array_equal(arrays["obs"][ep["step"]:ep["step"] + lengths[k]], obs)
+    # every window's classes as explain gives them: the paper's, or Held in a steady window
+    from xuav_jax.explain.classes import HELD, window_classes
+
+    shown = [(manifest["velocity_classes"][v], manifest["yaw_classes"][y])
+             for v, y in arrays["cls"][ep["window"]:ep["window"] + lengths[k] - 4]]
+    want = [tuple(window_classes(act[s:s + 5]).values()) for s in range(lengths[k] - 4)]
+    assert shown == want and any(HELD in pair for pair in want)
 
 
 def test_glb_holds_the_mjcf_obstacles_and_every_flight(recording, outputs):
