@@ -19,12 +19,15 @@ compilation included, in this one process:
 * **ours**: ``xuav_jax.sac.loop.run_training`` with ``PRESETS["cpu"]`` and
   ``train.time_budget_s = --budget-s`` (its 720k-step budget still ends it if reached first).
 
-Both Brax trainers run through their own default path: ``brax.envs.wrappers.training.wrap``
-(episode limit, Brax's auto-reset, which restores each env's first start and goal, and vmap).
+Both Brax trainers run through the env's named stack, as a Brax user is told to
+(``wrap_env_fn=xuav_jax.sim.wrappers.wrap_for_brax_training``: vmap, Brax's episode bookkeeping
+with the env's 500-step time limit kept as a truncation, so they bootstrap at a time-out, and
+fresh episodes at every reset, as ours); no patch is called here.
 Brax has no wall-clock stop, so the script asks for far more steps than fit and stops the
 trainer at the first of its evaluations that ends past the budget (hooking
 ``brax.training.acting.Evaluator``, which also hands over the policy parameters of every
-evaluation); Brax's evaluations are its own (deterministic, 128 episodes of the training env).
+evaluation); Brax's evaluations are its own (deterministic, 128 episodes of the training env
+under the same stack).
 Ours are its evaluations during the run (deterministic, 300 episodes on validation layouts
 4-6).  Every learner's final policy (Brax: the last evaluated parameters, through Brax's own
 ``make_inference_fn`` with ``deterministic=True``; ours: the policy its run ships) and every
@@ -117,13 +120,13 @@ def brax_watch(budget_s: float, label: str, num_eval_envs: int):
 
 def run_brax(kind: str, env, budget_s: float, eval_every: int, seed: int, settings: dict, num_eval_envs: int) -> dict:
     """Train Brax ``kind`` (``ppo`` or ``sac``) on ``env`` until the budget is spent; its curve and last parameters."""
-    from xuav_jax.sim.wrappers import brax_compat
+    from xuav_jax.sim.wrappers import wrap_for_brax_training
 
-    brax_compat()
     evals = 10_000  # far more than fit: the budget stops the trainer
     with brax_watch(budget_s, f"brax {kind}", num_eval_envs) as record:
         common = dict(environment=env, episode_length=env.config.max_steps, num_eval_envs=num_eval_envs,
-                      deterministic_eval=True, seed=seed, progress_fn=record["progress_fn"])
+                      deterministic_eval=True, seed=seed, progress_fn=record["progress_fn"],
+                      wrap_env_fn=wrap_for_brax_training)
         try:
             if kind == "ppo":
                 from brax.training.agents.ppo import train as ppo
@@ -262,10 +265,12 @@ def main(argv=None) -> int:
         "settings": {
             "brax_ppo": {**brax["brax_ppo"], "num_resets_per_eval": args.ppo_resets_per_eval, "num_eval_envs": num_eval_envs,
                          "source": PLAYGROUND + ": brax_ppo_config, num_envs 2048 and batch_size 1024 divided by "
-                         f"{CPU_SCALE} for the CPU; network: Brax's default make_ppo_networks"},
+                         f"{CPU_SCALE} for the CPU; network: Brax's default make_ppo_networks",
+                         "wrap_env_fn": "xuav_jax.sim.wrappers.wrap_for_brax_training (fresh resets, time-outs as truncations)"},
             "brax_sac": {**brax["brax_sac"], "q_network_layer_norm": True, "eval_every_env_steps": args.sac_eval_every,
                          "num_eval_envs": num_eval_envs, "source": PLAYGROUND + ": brax_sac_config (num_resets_per_eval=10 "
-                         "is not an argument of the pinned brax's SAC)"},
+                         "is not an argument of the pinned brax's SAC)",
+                         "wrap_env_fn": "xuav_jax.sim.wrappers.wrap_for_brax_training (fresh resets, time-outs as truncations)"},
             "ours": {"preset": args.preset, "time_budget_s": args.budget_s, "overrides": args.overrides},
         },
         "results": {},

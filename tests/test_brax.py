@@ -1,13 +1,16 @@
 """The env composes with other people's trainers: Brax's standard training wrappers (episode
-limit, auto-reset, vmap) give real episodes.  Brax's own PPO and SAC train on the env (through
-``brax_compat`` and those wrappers) in tests/test_brax_vs_ours.py, which runs both to a finite
-evaluation return; the copies that trained them here a second time went (issue 24 item 6)."""
+limit, auto-reset, vmap) give real episodes, the env resetting its own bookkeeping on ``done``;
+the named stack (``wrap_for_brax_training``) hands the env's time limit to Brax's trainers as a
+truncation.  Brax's own PPO and SAC train on the env through that stack in
+tests/test_brax_vs_ours.py, which runs both to a finite evaluation return."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from xuav_jax.sim.wrappers import brax_compat
+from xuav_jax import tree
+from xuav_jax.sim.wrappers import wrap_for_brax_training
 
 pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # Brax's wrappers over the env, in-process
 
@@ -16,7 +19,6 @@ pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # Brax's wrappers over 
 def env():
     from xuav_jax.sim.env import EnvConfig, make_env
 
-    brax_compat()
     return make_env(EnvConfig(heading_table=72, goal_table=360, max_steps=100))
 
 
@@ -39,11 +41,9 @@ def test_brax_wrappers_give_fresh_episodes(env):
     and the observation) gives real episodes: each one after the first replays the env's first
     episode (Brax restores its first state), with its step count, return and outcome, and as many
     episodes end over N steps as the first one's length allows, as under our AutoReset."""
-    import jax.numpy as jnp
     from brax.envs.wrappers import training
 
-    from xuav_jax import tree
-    from xuav_jax.sim.env import CRASH, TIME_LIMIT
+    from xuav_jax.sim.env import CRASH
     from xuav_jax.sim.wrappers import AutoReset
 
     n, steps, limit = 6, 100, 20
@@ -84,3 +84,53 @@ def test_brax_wrappers_give_fresh_episodes(env):
                 assert len(brax_eps[i]) == len(our_eps[i]) == steps // limit
             outcomes.update(ep[2] for ep in brax_eps[i])
     assert {CRASH, TIME_LIMIT} <= outcomes, outcomes
+
+
+def _unroll(stack, n: int, steps: int, action):
+    """Brax's own collection (``acting.generate_unroll``, what its PPO trains on) over ``stack``:
+    the transitions' ``discount`` (1 - done), ``truncation`` and the goals, arrays (steps, n)."""
+    from brax.training import acting
+
+    def policy(obs, _key):
+        return jnp.tile(jnp.asarray(action, jnp.float32), (obs.shape[0], 1)), {}
+
+    @jax.jit
+    def go(key):
+        state = stack.reset(jax.random.split(key, n))
+        _, data = acting.generate_unroll(stack, state, policy, key, steps, extra_fields=("truncation", "goal"))
+        return data.discount, data.extras["state_extras"]["truncation"], data.extras["state_extras"]["goal"]
+
+    return [np.asarray(x) for x in go(jax.random.PRNGKey(1))]
+
+
+def test_the_envs_time_limit_reaches_brax_as_a_truncation(env):
+    """Hovering (velocity command 0) ends every episode by the env's 20-step limit: through
+    ``wrap_for_brax_training`` Brax's collection sees ``truncation = 1`` there (so PPO and SAC
+    bootstrap), under Brax's default ``training.wrap`` it sees 0 (a time-out taken for a
+    termination).  Brax's own, shorter limit stays a truncation; fresh resets draw new goals,
+    Brax's replay the first."""
+    from brax.envs.wrappers import training
+
+    short = env.with_config(tree.replace(env.config, "max_steps", 20))
+    hover, n, steps = [-1.0, 0.0], 4, 45
+    ended_at = [19, 39]  # the steps whose transition ends an episode
+    for fresh in (True, False):
+        discount, truncation, goal = _unroll(wrap_for_brax_training(short, episode_length=1000, fresh_resets=fresh),
+                                             n, steps, hover)
+        assert (np.flatnonzero(discount[:, 0] == 0) == ended_at).all(), np.flatnonzero(discount[:, 0] == 0)
+        assert (truncation[ended_at] == 1).all() and truncation.sum() == len(ended_at) * n
+        new_goal = np.abs(goal[20] - goal[0]).max(axis=-1) > 1.0  # the second episode's goal against the first's
+        assert new_goal.all() if fresh else not new_goal.any(), (fresh, goal[[0, 20]])
+    discount, truncation, _ = _unroll(training.wrap(short, episode_length=1000), n, steps, hover)
+    assert (discount[ended_at] == 0).all() and (truncation == 0).all()  # Brax's default: the trap the stack closes
+    discount, truncation, _ = _unroll(wrap_for_brax_training(short, episode_length=12), n, steps, hover)
+    assert (np.flatnonzero(discount[:, 0] == 0) == [11, 23, 35]).all() and (truncation[[11, 23, 35]] == 1).all()
+
+
+def test_the_stack_needs_no_patch_and_refuses_what_it_cannot_do(env):
+    """The named stack makes the pinned brax's trainers run (``jax.device_put_replicated``) with no
+    call from the user, and says so when asked for domain randomisation."""
+    wrap_for_brax_training(env, episode_length=10)
+    assert callable(jax.device_put_replicated)
+    with pytest.raises(ValueError, match="randomization_fn is not supported"):
+        wrap_for_brax_training(env, episode_length=10, randomization_fn=lambda sys, rng: (sys, None))

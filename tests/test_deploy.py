@@ -68,12 +68,13 @@ def test_ray_depth_is_converted_to_planar():
 
 @pytest.mark.parametrize("image, message", [
     (np.ones((360, 640), np.float32), "is 360 x 640; this camera's is 720 x 1280"),
-    (np.ones((720, 1280), np.uint16), "uint16, not float metres (millimetres? divide by 1000)"),
+    (np.ones((720, 1280), np.int32), "int32: pass float metres, or uint16 millimetres (0 = no data"),
+    (np.zeros((720, 1280), np.uint16), "16-bit depth image is all zero (no data anywhere)"),
     (np.where(np.eye(720, 1280, dtype=bool), np.nan, 5.0).astype(np.float32), "720 NaN pixels"),
     (np.full((720, 1280), -np.inf, np.float32), "negative pixels"),
     (np.zeros((720, 1280), np.float32), "all zero"),
     (np.full((720, 1280), 4500.0, np.float32), "finite depth of 4500, beyond 1000 m: is it in millimetres"),
-], ids=["shape", "integer", "nan", "negative", "zero", "millimetres"])
+], ids=["shape", "integer", "no-data", "nan", "negative", "zero", "millimetres"])
 def test_bad_images_are_refused(image, message):
     with pytest.raises(DepthImageError, match=None) as e:
         DepthGrid(ZED)(image)
@@ -205,6 +206,87 @@ def test_one_image_on_the_command_line(tmp_path, capsys):
                  "--odometry", "0,0,0,4,0"]) == 0
     out = capsys.readouterr().out
     assert "Depth_33 0.800" in out and "Depth_11 0.000" in out and "command:" in out and "Yaw Rate Action" in out
+
+
+def _png(path, metres: np.ndarray) -> np.ndarray:
+    """``metres`` saved as cameras save depth: a 16-bit PNG of millimetres, 0 (no data) where nothing
+    was measured or the depth does not fit 16 bits; returns the millimetres written."""
+    from PIL import Image
+
+    mm = np.where(np.isfinite(metres) & (metres * 1000 < 65535.5), np.round(metres * 1000), 0).astype(np.uint16)
+    Image.fromarray(mm).save(path)
+    return mm
+
+
+def test_a_16_bit_png_reads_as_millimetres_with_no_data_as_nothing_in_range(tmp_path):
+    from xuav_jax.deploy import read_depth_image
+
+    rng = np.random.default_rng(4)
+    metres = rng.uniform(0.3, 80.0, (90, 160)).astype(np.float32)
+    metres[rng.uniform(size=metres.shape) < 0.2] = np.inf  # no return
+    mm = _png(tmp_path / "d.png", metres)
+    read = read_depth_image(tmp_path / "d.png")
+    assert read.dtype == np.uint16 and (read == mm).all() and (mm == 0).sum() > 1000
+    grid = DepthGrid(Intrinsics.from_fov(160, 90))
+    np.testing.assert_allclose(grid(read), grid(metres), atol=0.0005 / features.DEPTH_RANGE + 1e-6)
+    np.save(tmp_path / "mm.npy", mm)  # the same millimetres as a uint16 array
+    np.testing.assert_array_equal(grid(read_depth_image(tmp_path / "mm.npy")), grid(read))
+    from PIL import Image
+
+    Image.fromarray((mm // 256).astype(np.uint8)).save(tmp_path / "8bit.png")
+    for name, message in (("8bit.png", "is a L PNG, not 16-bit grayscale"), ("none.png", "does not exist"),
+                          ("d.tiff", "pass a .png (16-bit millimetres, 0 = no data) or a .npy")):
+        (tmp_path / "d.tiff").write_bytes(b"x")
+        with pytest.raises(DepthImageError, match=None) as e:
+            read_depth_image(tmp_path / name)
+        assert message in str(e.value) and "\n" not in str(e.value), name
+
+
+def test_a_rendered_pose_saved_as_a_16_bit_png_flies_as_its_float_image(small_recording, gl, tmp_path, capsys):
+    """A MuJoCo depth render of a recorded pose, saved as a RealSense/ZED tool saves it (16-bit
+    millimetres, 0 = no data, here beyond 65.5 m and where nothing was drawn): ``deploy --image``
+    gives the features and the command of the float image within the millimetre rounding."""
+    from xuav_jax.deploy.__main__ import main
+    from xuav_jax.deploy.render import DepthRenderer, scene_spec
+    from xuav_jax.flight import recording
+
+    rec = recording.read(small_recording)
+    t = int(np.argmax((rec["obs"][:, 0, :25] > 0).sum(axis=1)[: int(rec["length"][0])]))  # the most obstacles in view
+    xy, yaw = rec["xy"][t, 0], float(rec["yaw"][t, 0])
+    renderer = DepthRenderer(scene_spec("suburban"), ZED, backend=gl)
+    metres = renderer(xy, yaw)
+    renderer.close()
+    mm = _png(tmp_path / "depth.png", metres)
+    np.save(tmp_path / "depth.npy", metres)
+    assert (mm == 0).any() and (DepthGrid(ZED)(metres) > 0).sum() >= 3
+    goal, odometry = rec["goal"][0], [xy[0], xy[1], yaw, 4.0, 0.1]
+    printed = {}
+    for name in ("depth.png", "depth.npy"):
+        assert main(["--image", str(tmp_path / name), "--goal", f"{goal[0]:.4f},{goal[1]:.4f}",
+                     "--odometry", ",".join(f"{v:.6f}" for v in odometry)]) == 0
+        out = capsys.readouterr().out
+        feats = dict(p.rsplit(" ", 1) for p in out.splitlines()[0].removeprefix("features: ").split(", "))
+        printed[name] = (np.array([float(feats[n]) for n in features.FEATURE_NAMES]), out.splitlines()[1])
+    np.testing.assert_allclose(printed["depth.png"][0], printed["depth.npy"][0], atol=1e-3)  # printed to 3 places
+    assert printed["depth.png"][1] == printed["depth.npy"][1]  # "command: 7.41 m/s, -0.4 deg/s (positive = right)"
+    from xuav_jax.deploy.pilot import Pilot
+    from xuav_jax.flight import policy
+
+    fn, _ = policy.load("sac")
+    pilot = Pilot(fn, DepthGrid(ZED), window=1)
+    a_png, a_float = (pilot(img, goal, xy, yaw, 4.0, 0.1) for img in (mm, metres))
+    np.testing.assert_allclose(a_png.obs, a_float.obs, atol=0.0005 / features.DEPTH_RANGE + 1e-6)
+    np.testing.assert_allclose(a_png.action, a_float.action, atol=1e-3)
+
+
+def test_negative_coordinates_follow_their_flags():
+    from xuav_jax.deploy.__main__ import build_parser, joined_numbers
+
+    argv = joined_numbers(["--image", "d.png", "--goal", "-118,-20", "--odometry", "-1.5,2e-1,-3,0,-0.1"])
+    assert argv == ["--image", "d.png", "--goal=-118,-20", "--odometry=-1.5,2e-1,-3,0,-0.1"]
+    args = build_parser().parse_args(argv)
+    assert args.goal == [-118.0, -20.0] and args.odometry == [-1.5, 0.2, -3.0, 0.0, -0.1]
+    assert joined_numbers(["--goal", "--odometry"]) == ["--goal", "--odometry"]  # a flag stays a flag
 
 
 def test_help():

@@ -200,3 +200,83 @@ def test_stepping_before_reset_needs_a_reset(suburban_env):
         with pytest.raises(ResetNeeded) as e:
             env.step(action)
         assert isinstance(e.value, gymnasium.error.ResetNeeded) and isinstance(e.value, UserError)
+
+
+def _transitions(env, steps: int):
+    """Per sub-env, its transitions ``(obs, reward, terminated, truncated, true next obs)`` in order, the
+    fly-straight policy acting; a NEXT_STEP env's autoreset rows are no transitions (they are skipped)."""
+    same = env.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    out = [[] for _ in range(env.num_envs)]
+    obs, _ = env.reset(seed=SEED)
+    for _ in range(steps):
+        restart = env._autoreset.copy()
+        nxt, reward, terminated, truncated, info = env.step(act(obs))
+        for k in range(env.num_envs):
+            if restart[k] and not same:
+                continue
+            ended = terminated[k] or truncated[k]
+            true_next = info["final_obs"][k] if same and ended else nxt[k]
+            if same:
+                assert ("final_obs" in info and info["_final_obs"][k]) == ended
+            out[k].append((obs[k], reward[k], terminated[k], truncated[k], true_next,
+                           info["final_info"]["outcome"][k] if same and ended else info["outcome"][k]))
+        obs = nxt
+    return out
+
+
+def test_same_step_autoreset_flies_the_next_step_episodes(suburban_env):
+    """SAME_STEP returns the next episode's first observation on the ending step and the true last one
+    in ``info["final_obs"]`` (Gymnasium's convention); transition for transition it flies the episodes
+    NEXT_STEP flies, without NEXT_STEP's reset rows."""
+    next_step = _transitions(UavNavVectorEnv(NUM_ENVS, suburban_env), 260)
+    same_step = _transitions(UavNavVectorEnv(NUM_ENVS, suburban_env, autoreset_mode="SameStep"), 260)
+    ends = 0
+    for k in range(NUM_ENVS):
+        n = min(len(next_step[k]), len(same_step[k]))
+        assert n >= 250
+        for t in range(n):
+            a, b = next_step[k][t], same_step[k][t]
+            np.testing.assert_allclose(a[0], b[0], atol=1e-4, err_msg=f"sub-env {k} transition {t}")
+            np.testing.assert_allclose(a[4], b[4], atol=1e-4, err_msg=f"sub-env {k} transition {t}")
+            assert (a[2], a[3], a[5]) == (b[2], b[3], b[5]) and a[1] == pytest.approx(b[1], abs=1e-3)
+            if b[2] or b[3]:
+                ends += 1
+                assert t + 1 < n and same_step[k][t + 1][0][features.IDX_DISTANCE] == pytest.approx(1.0), \
+                    "the ending step returned the next episode's first observation"
+    assert ends >= NUM_ENVS // 2, "some episodes should have ended within 260 steps"
+
+
+def test_registered_by_name_with_a_spec_and_one_build_per_config():
+    """``gymnasium.make``/``make_vec`` by id, with the env's settings as keyword arguments; every
+    Gymnasium env of one config (Gymnasium's own SyncVectorEnv's sub-envs included) shares one build."""
+    from xuav_jax.interop.gymnasium import ENV_ID, shared_env
+    from xuav_jax.sim.env import EnvConfig
+
+    env = gymnasium.make(ENV_ID, scene="urban")
+    assert env.spec.id == ENV_ID == "xuav_jax/UavNav-v0" and env.spec.kwargs == {"scene": "urban"}
+    nav = env.unwrapped.nav
+    assert nav.config == EnvConfig(scene="urban") and nav is shared_env(EnvConfig(scene="urban"))
+    obs, info = env.reset(seed=SEED)
+    assert obs.shape == (29,) and info["outcome"] == "running"
+    vec = gymnasium.make_vec(ENV_ID, num_envs=3, scene="urban")
+    assert isinstance(vec, UavNavVectorEnv) and vec.nav is nav and vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    np.testing.assert_array_equal(vec.reset(seed=[SEED] * 3)[0][0], obs)
+    sync = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", scene="urban")
+    assert all(e.unwrapped.nav is nav for e in sync.envs)
+    same = gymnasium.make_vec(ENV_ID, num_envs=2, scene="urban", autoreset_mode=AutoresetMode.SAME_STEP)
+    assert same.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP and same.nav is nav
+    with pytest.raises(GymnasiumError, match="autoreset_mode must be one of NextStep, SameStep"):
+        UavNavVectorEnv(2, nav, autoreset_mode="Disabled")
+    with pytest.raises(GymnasiumError, match="unknown scene 'mars'"):
+        UavNavEnv(scene="mars")
+
+
+def test_a_missing_extra_is_one_line_naming_it(monkeypatch):
+    import importlib
+    import sys
+
+    monkeypatch.setitem(sys.modules, "gymnasium", None)  # as if the extra were not installed
+    monkeypatch.delitem(sys.modules, "xuav_jax.interop.gymnasium")
+    with pytest.raises(ModuleNotFoundError) as e:
+        importlib.import_module("xuav_jax.interop.gymnasium")
+    assert str(e.value) == 'xuav_jax.interop.gymnasium needs gymnasium: pip install "xuav_jax[interop]"'

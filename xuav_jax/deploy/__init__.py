@@ -21,12 +21,19 @@ Planar or ray depth: the ZED SDK's ``DEPTH`` measure and MuJoCo's depth buffer a
 (z-buffer) depth, the default; a ray-distance image (``kind="ray"``, e.g. a lidar-style
 range image on the same pinhole grid) is converted per pixel by ``x = r / sqrt(1 + u^2 + w^2)``.
 
-The image must be float metres: ``+inf`` reads as nothing within range (ZED's "too far"), 0
-as an obstacle at the camera.  NaN (ZED's "unknown"), negative values (ZED's ``-inf``, "too
-close"), an all-zero frame, integer images (millimetres) and a cell whose closest depth is
-finite and beyond :data:`MAX_FINITE_DEPTH` (an image in millimetres) are refused with one line
-(:class:`DepthImageError`): which value an unknown pixel should take is the flight
-computer's decision, not ours.
+Depth images come as cameras save them (:func:`read_depth_image`, and :class:`DepthGrid` takes
+either array):
+
+* 16-bit (``uint16``; a 16-bit grayscale PNG or a ``.npy``): millimetres, as the ZED and
+  RealSense tools save depth, with 0 = no data, read as nothing within range (:data:`NO_DATA_MM`);
+* float (``float32``/``float64``; a ``.npy``): metres; ``+inf`` reads as nothing within range
+  (ZED's "too far"), 0 as an obstacle at the camera.
+
+NaN (ZED's "unknown"), negative values (ZED's ``-inf``, "too close"), an all-zero frame, other
+integer types, 8-bit PNGs and a cell whose closest depth is finite and beyond
+:data:`MAX_FINITE_DEPTH` (a float image in millimetres) are refused with one line
+(:class:`DepthImageError`): which value an unknown pixel should take is the flight computer's
+decision, not ours.
 
 State features (:func:`state_features`) take the odometry in the env's frame: world ``x, y``
 (metres, ENU), heading ``yaw`` (radians, counter-clockwise from +x), planar speed (m/s) and
@@ -50,13 +57,61 @@ from xuav_jax.errors import UserError
 from xuav_jax.sim import features
 
 KINDS = ("planar", "ray")
+NO_DATA_MM = 0
+"""the no-data value of a 16-bit millimetre depth image (ZED, RealSense): nothing within range"""
+IMAGE_SUFFIXES = (".png", ".npy")
 MAX_FINITE_DEPTH = 1000.0
 """metres: a finite depth beyond this is taken for an image in the wrong units (a ZED 2 reports
 at most 40 m, and ``inf`` beyond)"""
 
 
 class DepthImageError(UserError):
-    """A depth image that is not a float image of metres of the camera's shape (one line)."""
+    """A depth image that is not float metres or 16-bit millimetres of the camera's shape (one line)."""
+
+
+def millimetres_to_metres(image: np.ndarray) -> np.ndarray:
+    """A ``uint16`` image of millimetres -> float32 metres, :data:`NO_DATA_MM` pixels ``inf`` (nothing within range)."""
+    image = np.asarray(image)
+    return np.where(image == NO_DATA_MM, np.float32(np.inf), image.astype(np.float32) / np.float32(1000.0))
+
+
+def read_depth_image(path) -> np.ndarray:
+    """The depth image in file ``path``: a 16-bit grayscale PNG (millimetres, 0 = no data) as
+    ``uint16``, or a ``.npy`` array (float metres, or ``uint16`` millimetres) as stored;
+    :class:`DepthImageError` (one line) for a missing file or another format."""
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise DepthImageError(f"depth image {path} does not exist")
+    suffix = path.suffix.lower()
+    if suffix not in IMAGE_SUFFIXES:
+        raise DepthImageError(f"depth image {path}: pass a .png (16-bit millimetres, 0 = no data) or a .npy "
+                              "(float metres or uint16 millimetres)")
+    if suffix == ".png":
+        from PIL import Image, UnidentifiedImageError
+
+        try:
+            with Image.open(path) as im:
+                mode, image = im.mode, np.asarray(im)
+        except (OSError, UnidentifiedImageError, ValueError) as e:
+            raise DepthImageError(f"depth image {path} is not a readable PNG ({type(e).__name__})") from None
+        if not mode.startswith("I"):
+            raise DepthImageError(f"depth image {path} is a {mode} PNG, not 16-bit grayscale: save depth as 16-bit "
+                                  "millimetres (0 = no data)")
+        if image.dtype != np.uint16:  # Pillow's 32-bit 'I' mode for a 16-bit file
+            if image.min() < 0 or image.max() > 65535:
+                raise DepthImageError(f"depth image {path} holds values outside 16 bits: save depth as 16-bit millimetres")
+            image = image.astype(np.uint16)
+        return image
+    try:
+        image = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as e:
+        raise DepthImageError(f"depth image {path} is not a .npy array ({type(e).__name__})") from None
+    if not isinstance(image, np.ndarray):  # an .npz archive
+        image.close()
+        raise DepthImageError(f"depth image {path} is not a .npy array (an .npz archive: save one array with np.save)")
+    return image
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,18 +201,22 @@ class DepthGrid:
         self._range = np.float32(camera.depth_range)
 
     def validate(self, image) -> np.ndarray:
-        """``image`` as an array if it is a float image of this camera's shape without NaN,
-        negative values or all zero; else :class:`DepthImageError` naming what is wrong.  (A
-        cell's closest depth beyond :data:`MAX_FINITE_DEPTH`, millimetres, is refused by
-        :meth:`closest`.)"""
+        """``image`` as float metres if it is float metres or ``uint16`` millimetres (0 = no data,
+        read as ``inf``) of this camera's shape, without NaN, negative values or all zero; else
+        :class:`DepthImageError` naming what is wrong.  (A cell's closest depth beyond
+        :data:`MAX_FINITE_DEPTH`, a float image in millimetres, is refused by :meth:`closest`.)"""
         image = np.asarray(image)
         shape = (self.intrinsics.height, self.intrinsics.width)
         if image.shape != shape:
             raise DepthImageError(f"the depth image is {' x '.join(map(str, image.shape)) or 'a scalar'}; this camera's "
                                   f"is {shape[0]} x {shape[1]} (height x width)")
+        if image.dtype == np.uint16:
+            if not image.any():
+                raise DepthImageError("the 16-bit depth image is all zero (no data anywhere): an empty or invalid frame")
+            return millimetres_to_metres(image)
         if not np.issubdtype(image.dtype, np.floating):
-            hint = " (millimetres? divide by 1000)" if np.issubdtype(image.dtype, np.integer) else ""
-            raise DepthImageError(f"the depth image is {image.dtype}, not float metres{hint}")
+            raise DepthImageError(f"the depth image is {image.dtype}: pass float metres, or uint16 millimetres "
+                                  "(0 = no data, as a 16-bit PNG)")
         lo = image.min()  # NaN propagates
         if np.isnan(lo):
             raise DepthImageError(f"the depth image has {int(np.isnan(image).sum())} NaN pixels; map unknown pixels to a "
@@ -181,7 +240,8 @@ class DepthGrid:
         far = np.max(cells, where=np.isfinite(cells), initial=0.0)  # on the cells' minima: one pass fewer
         if far > MAX_FINITE_DEPTH:
             raise DepthImageError(f"the depth image has a finite depth of {far:g}, beyond {MAX_FINITE_DEPTH:g} m: "
-                                  "is it in millimetres? pass metres, inf for no return")
+                                  "is it in millimetres? pass float metres (inf for no return) or uint16 millimetres "
+                                  "(0 = no data)")
         return cells
 
     def __call__(self, image) -> np.ndarray:

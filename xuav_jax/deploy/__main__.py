@@ -12,9 +12,12 @@ Three modes:
 * ``--check``: flies the shipped policy and compares the features of rendered images with
   the env's exact camera at every ``--every``-th pose (:mod:`xuav_jax.deploy.check`);
   ``--out FILE.json`` keeps the measurement, with the command that made it.
-* ``--image FILE.npy --goal X,Y --odometry X,Y,YAW,SPEED,YAW_RATE``: one depth image (float
-  metres, ``--resolution``, ``--kind planar|ray``) -> the features, the command and the
-  explanation of that one frame.
+* ``--image FILE --goal X,Y --odometry X,Y,YAW,SPEED,YAW_RATE``: one depth image
+  (``--resolution``, ``--kind planar|ray``) -> the features, the command and the explanation of
+  that one frame.  FILE is a 16-bit PNG of millimetres with 0 = no data (read as nothing within
+  range), as ZED and RealSense tools save depth, or a ``.npy`` of float metres (inf = nothing
+  within range) or of uint16 millimetres.  Negative coordinates may follow the flag
+  (``--goal -118,-20``).
 
 Odometry is in the env's frame: metres, heading and yaw rate counter-clockwise (radians,
 rad/s), planar speed in m/s.  The policy's card must record this env's camera and goal
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -68,7 +72,9 @@ def build_parser() -> OneLineParser:
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--replay", metavar="REC", help="an episodes.npz of python -m xuav_jax.eval to replay as camera frames")
     mode.add_argument("--check", action="store_true", help="measure rendered-image features against the env's exact camera")
-    mode.add_argument("--image", metavar="FILE.npy", help="one depth image (float metres) to fly on")
+    mode.add_argument("--image", metavar="FILE", help="one depth image to fly on: a 16-bit PNG of millimetres "
+                      "(0 = no data: nothing within range, as ZED and RealSense save depth), or a .npy of float metres "
+                      "(inf = nothing within range) or uint16 millimetres")
     p.add_argument("--out", default=None, help="write the figures (--replay, --check) to this JSON file")
     p.add_argument("--resolution", type=_resolution, default=(1280, 720), metavar="WxH",
                    help="the depth camera's image size (default 1280x720, spanning the env camera's field of view)")
@@ -114,8 +120,28 @@ def _env_config(args, **fields):
     return cli.configured(args, Config(env=EnvConfig(**fields))).env
 
 
+COORDINATE_FLAGS = ("--goal", "--odometry", "--intrinsics")
+"""flags whose value is comma-separated numbers, which may start with a minus sign"""
+_NUMBERS = re.compile(r"^-[0-9.]+([eE][-+]?[0-9]+)?(,[-+]?[0-9.]+([eE][-+]?[0-9]+)?)*$")
+
+
+def joined_numbers(argv: list[str]) -> list[str]:
+    """``argv`` with ``--goal -118,-20`` written ``--goal=-118,-20`` (argparse takes a value
+    that starts with a minus and holds a comma for a flag) for :data:`COORDINATE_FLAGS`."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in COORDINATE_FLAGS and i + 1 < len(argv) and _NUMBERS.match(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    return cli.main(_run, build_parser(), argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return cli.main(_run, build_parser(), joined_numbers(argv))
 
 
 def _run(args) -> int:
@@ -326,7 +352,7 @@ def _spread(xs) -> dict:
 def _image(args) -> int:
     import numpy as np
 
-    from xuav_jax.deploy import DepthGrid, DepthImageError
+    from xuav_jax.deploy import DepthGrid, read_depth_image
     from xuav_jax.deploy.pilot import Pilot
     from xuav_jax.explain.attribution import get_method
     from xuav_jax.sim import features
@@ -342,18 +368,9 @@ def _image(args) -> int:
                              f"{config.camera.layout.num_features} values, or vacant "
                              f"(all zero), for --method {method.name}")
         reference = _reference(args.reference, None, config.camera.layout)
-    path = Path(args.image)
-    if not path.is_file():
-        raise DepthImageError(f"depth image {path} does not exist")
-    try:
-        image = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:
-        raise DepthImageError(f"depth image {path} is not a .npy array ({type(e).__name__})") from None
-    if not isinstance(image, np.ndarray):  # an .npz archive
-        image.close()
-        raise DepthImageError(f"depth image {path} is not a .npy array (an .npz archive: save one array with np.save)")
+    image = read_depth_image(args.image)
     grid = DepthGrid(_intrinsics(args, config.camera), config.camera, args.kind)
-    grid.validate(image)  # before the policy loads and compiles
+    image = grid.validate(image)  # before the policy loads and compiles
     policy_fn, _ = _policy(args, config)
     pilot = Pilot(policy_fn, grid, reference, method.name, 1, config.goal_distance)
     x, y, yaw, speed, yaw_rate = args.odometry

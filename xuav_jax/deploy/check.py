@@ -17,7 +17,6 @@ import time
 
 import numpy as np
 
-from xuav_jax.sim import features
 
 BARS = {"within_0_1m": 0.99, "vacant_within_10m": 0}
 
@@ -70,9 +69,9 @@ def measure(scenes=("suburban", "urban"), episodes: int = 4, every: int = 5, see
         renderer.close()
         f_env, f_img = np.stack(f_env), np.stack(f_img)
         err = np.abs(f_img.astype(np.float64) - f_env) * cam.depth_range
-        d_env = features.feature_to_depth(f_env)
-        d_img = features.feature_to_depth(f_img)
-        per_scene[scene] = {**_summary(err, d_env, d_img), "poses": len(poses), "episodes": episodes,
+        d_env = layout.feature_to_depth(f_env)
+        d_img = layout.feature_to_depth(f_img)
+        per_scene[scene] = {**_summary(err, d_env, d_img, cam.depth_range), "poses": len(poses), "episodes": episodes,
                             "outcomes": [int(o) for o in rec["outcome"]],
                             "env_features_vs_recorded_obs_max": obs_gap,
                             "render_ms_median": 1e3 * float(np.median(render_s)),
@@ -86,7 +85,7 @@ def measure(scenes=("suburban", "urban"), episodes: int = 4, every: int = 5, see
         all_err.append(err)
         all_env.append(d_env)
         all_img.append(d_img)
-    overall = _summary(np.concatenate(all_err), np.concatenate(all_env), np.concatenate(all_img))
+    overall = _summary(np.concatenate(all_err), np.concatenate(all_env), np.concatenate(all_img), cam.depth_range)
     overall["passes"] = bool(overall["within_0_1m"] >= BARS["within_0_1m"]
                              and overall["vacant_within_10m"] <= BARS["vacant_within_10m"])
     worst.sort(key=lambda w: -w["error_m"])
@@ -101,13 +100,13 @@ def _metres(d) -> float | None:
     return None if not np.isfinite(d) else float(d)
 
 
-def _summary(err: np.ndarray, d_env: np.ndarray, d_img: np.ndarray) -> dict:
-    """Shares and counts over cells (poses, cells)."""
+def _summary(err: np.ndarray, d_env: np.ndarray, d_img: np.ndarray, depth_range: float) -> dict:
+    """Shares and counts over cells (poses, cells); depths beyond ``depth_range`` metres read as vacant."""
     near = d_env < 10.0
     return {"cells": int(err.size), "within_0_1m": float((err <= 0.1).mean()),
             "error_p99_m": float(np.quantile(err, 0.99)), "error_max_m": float(err.max()),
             "error_mean_m": float(err.mean()),
             "cells_within_10m": int(near.sum()),
             "vacant_within_10m": int((near & ~np.isfinite(d_img)).sum()),
-            "image_nearer_by_0_1m": int((d_img < np.minimum(d_env, features.DEPTH_RANGE) - 0.1).sum()),
-            "image_farther_by_0_1m": int((np.minimum(d_img, features.DEPTH_RANGE) > d_env + 0.1).sum())}
+            "image_nearer_by_0_1m": int((d_img < np.minimum(d_env, depth_range) - 0.1).sum()),
+            "image_farther_by_0_1m": int((np.minimum(d_img, depth_range) > d_env + 0.1).sum())}

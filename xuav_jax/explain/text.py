@@ -8,7 +8,7 @@ the paper: ``Relative Yaw, Obstacle at Grid (2,3) and Grid (3,3)``.
 
 Obstacle or vacant is read from the cell's value at the window's first step (the step whose
 depth image the visual explanation shows): an obstacle when the value is at least
-:data:`OBSTACLE_MIN_VALUE` (nearer than 19 m), vacant otherwise.  The paper says "value > 0";
+:func:`obstacle_min_value` (nearer than 19 m at the 20 m range), vacant otherwise.  The paper says "value > 0";
 the margin of 1 m (0.05 in feature units) is about the ZED 2's depth error near its 20 m
 range (under 5 % of the depth), so depth noise smaller than the sensor's resolution cannot
 turn a vacant cell (value exactly 0) into an obstacle.  An obstacle beyond 19 m reads vacant.
@@ -23,12 +23,17 @@ from xuav_jax.sim import features
 
 TOP_K = 3
 OBSTACLE_MIN_DEPTH_MARGIN = 1.0  # m below the 20 m range: about the depth camera's error there
-OBSTACLE_MIN_VALUE = OBSTACLE_MIN_DEPTH_MARGIN / features.DEPTH_RANGE  # 0.05 in feature units
+OBSTACLE_MIN_VALUE = OBSTACLE_MIN_DEPTH_MARGIN / features.DEPTH_RANGE  # 0.05 in feature units (20 m range)
 
 
-def is_obstacle(value) -> np.ndarray:
-    """Whether depth feature value(s) mark an obstacle: ``value >= OBSTACLE_MIN_VALUE``."""
-    return np.asarray(value) >= OBSTACLE_MIN_VALUE
+def obstacle_min_value(layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> float:
+    """The margin in ``layout``'s feature units (its camera's range): 0.05 at 20 m."""
+    return OBSTACLE_MIN_DEPTH_MARGIN / layout.depth_range
+
+
+def is_obstacle(value, layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> np.ndarray:
+    """Whether depth feature value(s) of ``layout`` mark an obstacle: ``value >= obstacle_min_value(layout)``."""
+    return np.asarray(value) >= obstacle_min_value(layout)
 
 
 def ranking(attribution: np.ndarray, sign: int) -> np.ndarray:
@@ -51,7 +56,7 @@ def _phrase(index: int, value: float, previous_kind: str | None, layout: feature
     if not layout.is_depth(index):
         return layout.names[index], None
     r, c = layout.depth_cell(index)
-    kind = "Obstacle" if is_obstacle(value) else "Vacant"
+    kind = "Obstacle" if is_obstacle(value, layout) else "Vacant"
     grid = f"Grid ({r},{c})"
     return (grid if kind == previous_kind else f"{kind} at {grid}"), kind
 

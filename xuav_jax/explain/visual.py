@@ -70,7 +70,7 @@ def flood_fill(image: np.ndarray, seed: tuple[int, int], abs_tol: float, rel_tol
 def seed_pixel(image: np.ndarray, cell: tuple[int, int], feature_value: float, cfg: VisualConfig,
                layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> tuple[int, int] | None:
     """The pixel of grid ``cell`` (1-based row, col of ``layout``'s grid) whose depth equals the feature's depth."""
-    target = float(features.feature_to_depth(feature_value))
+    target = float(layout.feature_to_depth(feature_value))
     if not np.isfinite(target):
         return None
     h, w = image.shape
@@ -128,7 +128,7 @@ def segments(image: np.ndarray, chosen: list[int], values: np.ndarray, cfg: Visu
         raise ValueError(f"{np.shape(values)[-1]} feature values do not fit the {layout} grid's {layout.num_features}")
     out = {}
     for i in chosen:
-        if not layout.is_depth(i) or not is_obstacle(values[i]):
+        if not layout.is_depth(i) or not is_obstacle(values[i], layout):
             continue
         seed = seed_pixel(image, layout.depth_cell(i), float(values[i]), cfg, layout)
         if seed is not None:
@@ -137,7 +137,7 @@ def segments(image: np.ndarray, chosen: list[int], values: np.ndarray, cfg: Visu
 
 
 def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: str, lines: list[str] | None = None,
-                depth_range: float = features.DEPTH_RANGE, fov_deg: tuple[float, float] = (110.0, 70.0),
+                depth_range: float | None = None, fov_deg: tuple[float, float] = (110.0, 70.0),
                 layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> None:
     """The depth image with ``layout``'s grid and the flood-filled obstacles coloured by depth.
 
@@ -150,6 +150,7 @@ def plot_visual(image: np.ndarray, masks: dict[int, np.ndarray], path, title: st
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    depth_range = layout.depth_range if depth_range is None else depth_range
     h, w = image.shape
     aspect = (fov_deg[1] / h) / (fov_deg[0] / w)
     fig, ax = plt.subplots(figsize=(10, 10 * fov_deg[1] / fov_deg[0] + 1.6))
@@ -210,7 +211,7 @@ def plot_gradients(grads: np.ndarray, chosen: dict[str, list[int]], classes: dic
     plt.close(fig)
 
 
-def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: float = features.DEPTH_RANGE,
+def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: float | None = None,
                layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> np.ndarray:
     """The visual explanation as an RGB array (H, W, 3) uint8, without a figure (fast path).
 
@@ -219,6 +220,7 @@ def visual_rgb(image: np.ndarray, masks: dict[int, np.ndarray], depth_range: flo
     """
     import matplotlib
 
+    depth_range = layout.depth_range if depth_range is None else depth_range
     h, w = image.shape
     finite = np.isfinite(image)
     g = np.clip(np.where(finite, image, 0.0) / (depth_range * 1.3), 0.0, 1.0)

@@ -35,12 +35,22 @@ Seeds reproduce the rollout engine's episodes (:func:`xuav_jax.sim.rollout.run_e
   last one left in ``info['rng']``, as training's :class:`xuav_jax.sim.wrappers.AutoReset`
   does: a new goal and heading, the same sequence for the same first seed.
 
-Autoreset (vector env): Gymnasium 1.x's default ``NEXT_STEP``
-(``metadata["autoreset_mode"]``): the step after the one that ended a sub-env's episode
-resets that sub-env, ignores its action, and returns the new episode's first observation
-with reward 0 and ``terminated``/``truncated`` False; the ending step itself returned the
-episode's true last observation.  ``reset(options={"reset_mask": mask})`` resets only the
-sub-envs where the bool ``mask`` (N,) is True.
+Autoreset (vector env, ``autoreset_mode=``, ``metadata["autoreset_mode"]``): Gymnasium 1.x's
+default ``NEXT_STEP``: the step after the one that ended a sub-env's episode resets that
+sub-env, ignores its action, and returns the new episode's first observation with reward 0
+and ``terminated``/``truncated`` False; the ending step itself returned the episode's true
+last observation.  ``SAME_STEP`` (for trainers that store every step as a transition): the
+ending step returns the next episode's first observation, and the true last one in
+``info["final_obs"]`` (an object array, ``None`` where the sub-env runs on; mask
+``info["_final_obs"]``) with its outcome and step count in ``info["final_info"]``, as
+Gymnasium's ``SyncVectorEnv`` does.  Both modes fly the same episodes.
+``reset(options={"reset_mask": mask})`` resets only the sub-envs where the bool ``mask`` (N,)
+is True.
+
+By name: importing this module registers :data:`ENV_ID` (``gymnasium.make("xuav_jax/UavNav-v0",
+scene="urban")``, ``gymnasium.make_vec("xuav_jax/UavNav-v0", num_envs=8)``, which uses
+:class:`UavNavVectorEnv`; ``gymnasium.make("xuav_jax.interop.gymnasium:xuav_jax/UavNav-v0")``
+imports it).  Every env of one config shares one :class:`NavEnv` build (:func:`shared_env`).
 """
 
 from __future__ import annotations
@@ -48,17 +58,26 @@ from __future__ import annotations
 import functools
 from typing import Any
 
-import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
-from gymnasium import spaces
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
+
+try:
+    import gymnasium
+    from gymnasium import spaces
+    from gymnasium.vector import AutoresetMode, VectorEnv
+    from gymnasium.vector.utils import batch_space
+except ModuleNotFoundError:
+    raise ModuleNotFoundError('xuav_jax.interop.gymnasium needs gymnasium: pip install "xuav_jax[interop]"') from None
 
 from xuav_jax.errors import UserError
+from xuav_jax.scenes.layout import SCENE_KINDS
 from xuav_jax.sim import features
 from xuav_jax.sim.env import OUTCOMES, TIME_LIMIT, EnvConfig, NavEnv, make_env
+
+ENV_ID = "xuav_jax/UavNav-v0"
+"""the Gymnasium id this module registers on import: ``gymnasium.make(ENV_ID, scene="urban")``,
+``gymnasium.make_vec(ENV_ID, num_envs=8)``"""
 
 MAX_SEED = 2**32 - 1
 """seeds are ``jax.random.PRNGKey`` seeds, as every command's ``--seed``: 0 .. 2**32 - 1"""
@@ -101,9 +120,33 @@ def episode_keys(seed: int, num_episodes: int) -> jax.Array:
     return jax.random.split(jax.random.PRNGKey(_seed(seed)), int(num_episodes))
 
 
-def _nav_env(env) -> NavEnv:
-    """``env`` as a :class:`NavEnv`: itself, or ``make_env`` of a scene kind or an ``EnvConfig``."""
-    return env if isinstance(env, NavEnv) else make_env(env)
+@functools.lru_cache(maxsize=4)
+def shared_env(config: EnvConfig) -> NavEnv:
+    """The :class:`NavEnv` of ``config``, built once per process and shared by every Gymnasium
+    env of that config (the sub-envs of a ``SyncVectorEnv`` or SB3's ``DummyVecEnv`` pay one build)."""
+    return make_env(config)
+
+
+def _nav_env(env=None, scene: str | None = None) -> NavEnv:
+    """``env`` as a :class:`NavEnv`: itself, or the shared env of an ``EnvConfig`` or a scene kind
+    (``env``, else ``scene``, else suburban)."""
+    if env is not None and scene is not None:
+        raise GymnasiumError("pass env= or scene=, not both")
+    if isinstance(env, NavEnv):
+        return env
+    env = (scene or "suburban") if env is None else env
+    if isinstance(env, str):
+        if env not in SCENE_KINDS:
+            raise GymnasiumError(f"unknown scene {env!r}; valid scenes: {', '.join(SCENE_KINDS)}")
+        env = EnvConfig(scene=env)
+    if not isinstance(env, EnvConfig):
+        raise GymnasiumError(f"env must be a scene kind, an EnvConfig or a NavEnv, got {type(env).__name__}")
+    return shared_env(env)
+
+
+def _render_mode(render_mode) -> None:
+    if render_mode is not None:
+        raise GymnasiumError(f"render_mode {render_mode!r}: the env renders nothing (python -m xuav_jax.report draws flights)")
 
 
 def _where(mask, a, b):
@@ -128,10 +171,14 @@ def _vector_programs(env: NavEnv):
     def step_or_restart(state, actions, restart):
         return _where(restart, reset(state.info["rng"]), step(state, actions))
 
+    def step_then_restart(state, actions):
+        stepped = step(state, actions)
+        return _where(stepped.done > 0, reset(stepped.info["rng"]), stepped), stepped
+
     def reset_where(state, keys, mask):
         return _where(mask, reset(keys), state)
 
-    return jax.jit(reset), jax.jit(step_or_restart), jax.jit(reset_where)
+    return jax.jit(reset), jax.jit(step_or_restart), jax.jit(step_then_restart), jax.jit(reset_where)
 
 
 def _actions(actions, shape: tuple) -> np.ndarray:
@@ -148,9 +195,11 @@ def _actions(actions, shape: tuple) -> np.ndarray:
 
 def _readout(state):
     """``(obs, reward, terminated, truncated, outcome index, step)`` of a state, as numpy."""
-    obs, reward, done, outcome, step = jax.device_get(
-        (state.obs, state.reward, state.done, state.info["outcome"], state.info["step_count"]))
+    obs, reward, done, outcome, step, length = jax.device_get(
+        (state.obs, state.reward, state.done, state.info["outcome"], state.info["step_count"],
+         state.metrics["episode_length"]))
     ended = np.asarray(done) > 0
+    step = np.where(ended, np.asarray(length).astype(np.int64), step)  # an ended episode's count is its length
     truncated = ended & (np.asarray(outcome) == TIME_LIMIT)
     return np.array(obs, np.float32), np.asarray(reward), ended & ~truncated, truncated, np.asarray(outcome), np.asarray(step)
 
@@ -166,8 +215,9 @@ class UavNavEnv(gymnasium.Env):
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, env: NavEnv | EnvConfig | str = "suburban"):
-        self.nav = _nav_env(env)
+    def __init__(self, env: NavEnv | EnvConfig | str | None = None, *, scene: str | None = None, render_mode=None):
+        _render_mode(render_mode)
+        self.nav = _nav_env(env, scene)
         self.observation_space = observation_space(self.nav.layout)
         self.action_space = action_space()
         self._reset_fn, self._step_fn = _single_programs(self.nav)
@@ -223,17 +273,28 @@ class UavNavVectorEnv(VectorEnv):
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 
-    def __init__(self, num_envs: int, env: NavEnv | EnvConfig | str = "suburban"):
+    def __init__(self, num_envs: int, env: NavEnv | EnvConfig | str | None = None, *, scene: str | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, render_mode=None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise GymnasiumError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in self.AUTORESET_MODES:
+            raise GymnasiumError(f"autoreset_mode must be one of {', '.join(m.value for m in self.AUTORESET_MODES)}, "
+                                 f"got {autoreset_mode!r}")
+        _render_mode(render_mode)
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.num_envs = int(num_envs)
-        self.nav = _nav_env(env)
+        self.nav = _nav_env(env, scene)
         self.single_observation_space = observation_space(self.nav.layout)
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._reset_fn, self._step_fn, self._reset_where_fn = _vector_programs(self.nav)
+        self._reset_fn, self._step_fn, self._step_same_fn, self._reset_where_fn = _vector_programs(self.nav)
         self._state = None
         self._autoreset = np.zeros(self.num_envs, np.bool_)
 
@@ -285,6 +346,21 @@ class UavNavVectorEnv(VectorEnv):
         if self._state is None:
             raise ResetNeeded("call reset() before step()")
         actions = _actions(actions, (self.num_envs, features.NUM_ACTIONS))
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
+            self._state, stepped = self._step_same_fn(self._state, actions)
+            final_obs, reward, terminated, truncated, final_outcome, final_step = _readout(stepped)
+            obs, *_, outcome, step = _readout(self._state)
+            info = self._info(outcome, step)
+            ended = terminated | truncated
+            if ended.any():  # Gymnasium's SAME_STEP convention (SyncVectorEnv): objects, None where running
+                info["final_obs"] = np.full(self.num_envs, None, dtype=object)
+                for i in np.flatnonzero(ended):
+                    info["final_obs"][i] = final_obs[i]
+                info["_final_obs"] = ended.copy()
+                info["final_info"] = {"outcome": _OUTCOME_NAMES[final_outcome], "_outcome": ended.copy(),
+                                      "step": final_step.astype(np.int64), "_step": ended.copy()}
+                info["_final_info"] = ended.copy()
+            return obs, reward.astype(np.float64), terminated, truncated, info
         self._state = self._step_fn(self._state, actions, self._autoreset)
         obs, reward, terminated, truncated, outcome, step = _readout(self._state)
         self._autoreset = terminated | truncated
@@ -293,3 +369,8 @@ class UavNavVectorEnv(VectorEnv):
     def _info(self, outcome, step) -> dict:
         every = np.ones(self.num_envs, np.bool_)
         return {"outcome": _OUTCOME_NAMES[outcome], "_outcome": every, "step": step.astype(np.int64), "_step": every.copy()}
+
+
+if ENV_ID not in gymnasium.registry:  # on import, as Gymnasium's own suites register theirs
+    gymnasium.register(ENV_ID, entry_point="xuav_jax.interop.gymnasium:UavNavEnv",
+                       vector_entry_point="xuav_jax.interop.gymnasium:UavNavVectorEnv")

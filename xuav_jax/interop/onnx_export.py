@@ -8,7 +8,10 @@ The graph is :func:`xuav_jax.flight.policy.numpy_forward`, node for node::
 
     obs (N, F) float32 -> Sub(obs_mean) -> Div(obs_std)
         -> [MatMul(hidden_i.kernel) -> Add(hidden_i.bias) -> Relu] for each hidden layer
-        -> MatMul(head.kernel[:, :2]) -> Add(head.bias[:2]) -> Tanh -> action (N, 2) float32
+        -> MatMul(head.kernel[:, :2]) -> Add(head.bias[:2]) -> Tanh -> Clip(-1, 1) -> action (N, 2) float32
+
+(``Clip`` keeps the output in the action space ``Box(-1, 1)``: a runtime's float32 tanh may
+round past 1, by 1e-7.)
 
 Only the head's mean half is exported; its log-std half serves training's exploration alone.
 
@@ -30,6 +33,7 @@ features in order and records the source policy's SHA-256 and env steps.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -43,12 +47,13 @@ IR_VERSION = 8
 INPUT_NAME, OUTPUT_NAME = "obs", "action"
 
 def input_doc(layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> str:
-    """What the graph's input is, for a policy of ``layout``'s depth grid."""
+    """What the graph's input is, for a policy of ``layout``'s depth grid and range."""
+    r = layout.depth_range
     return (
         f"obs (N, {layout.num_features}) float32, raw features in this order: "
         f"{layout.depth_names[0]} .. {layout.depth_names[-1]} (the {layout.rows} x {layout.cols} depth grid, row-major, "
-        f"row 1 = top of the image, column 1 = left): (20 m - closest planar depth in the cell) / 20 m, "
-        f"0 when nothing lies within 20 m; 2D Distance: distance to the goal in metres / 120 m; "
+        f"row 1 = top of the image, column 1 = left): ({r:g} m - closest planar depth in the cell) / {r:g} m, "
+        f"0 when nothing lies within {r:g} m; 2D Distance: distance to the goal in metres / 120 m; "
         f"Relative Yaw: angle to turn right to face the goal in radians / pi, in [-1, 1]; "
         f"Velocity: planar speed in m/s / 8 m/s; Yaw Rate: yaw rate in rad/s / (80 deg/s in rad/s), "
         f"positive = turning right (clockwise seen from above). Not normalised: the graph normalises."
@@ -74,7 +79,8 @@ def build_model(params: dict, card: dict | None = None, source: str = "", sha256
     from xuav_jax.sac.checkpoint import policy_grid
 
     card = card or {}
-    layout = policy_grid(card)
+    camera = ((card.get("config") or {}).get("env") or {}).get("camera") or {}
+    layout = dataclasses.replace(policy_grid(card), depth_range=float(camera.get("depth_range", features.DEPTH_RANGE)))
     in_doc = input_doc(layout)
 
     layers = params["actor"]["params"]
@@ -97,7 +103,9 @@ def build_model(params: dict, card: dict | None = None, source: str = "", sha256
     weights["head.bias[:A]"] = f32(head_bias[:actions])
     nodes += [helper.make_node("MatMul", [x, "head.kernel[:, :A]"], ["mean_matmul"]),
               helper.make_node("Add", ["mean_matmul", "head.bias[:A]"], ["mean"]),
-              helper.make_node("Tanh", ["mean"], [OUTPUT_NAME])]
+              helper.make_node("Tanh", ["mean"], ["squashed"]),
+              helper.make_node("Clip", ["squashed", "action_low", "action_high"], [OUTPUT_NAME])]
+    weights["action_low"], weights["action_high"] = np.asarray(-1.0, np.float32), np.asarray(1.0, np.float32)
     obs_size = weights["obs_mean"].shape[0]
     graph = helper.make_graph(
         nodes, "xuav_jax_policy",
@@ -142,7 +150,7 @@ def export(policy: str | Path | None, out: str | Path) -> dict:
     try:
         import onnx  # noqa: F401
     except ImportError:
-        raise OnnxExportError("the ONNX export needs the onnx package: pip install 'xuav_jax[interop]'") from None
+        raise OnnxExportError('the ONNX export needs the onnx package: pip install "xuav_jax[interop]"') from None
     path = Path(policy) if policy else default_policy()
     if not path.is_file():
         raise OnnxExportError(f"policy {path} does not exist")

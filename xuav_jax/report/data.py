@@ -22,7 +22,7 @@ import numpy as np
 from xuav_jax.explain import DEFAULT_WINDOW, WindowExplanation, explain_window
 from xuav_jax.explain.attribution import DEFAULT_METHOD, METHODS
 from xuav_jax.explain.classes import VELOCITY_CLASSES, YAW_CLASSES
-from xuav_jax.explain.text import OBSTACLE_MIN_VALUE  # noqa: E402  # noqa: E402  (the attribution methods --method accepts)
+from xuav_jax.explain.text import obstacle_min_value  # noqa: E402  # noqa: E402  (the attribution methods --method accepts)
 from xuav_jax.sim import features
 
 OUTCOME_COLOURS = {"success": "#1565c0", "crash": "#d32f2f", "time_limit": "#ff8f00", "out_of_bounds": "#6a1b9a",
@@ -280,10 +280,10 @@ def payload(rec: dict, explained: dict[int, list[WindowExplanation]], model, met
         "yaw_classes": list(YAW_CLASSES),
         "lines": list(lines),
         "outcome_colours": OUTCOME_COLOURS,
-        "constants": {"v_max": features.V_MAX, "omega_max": features.OMEGA_MAX, "depth_range": features.DEPTH_RANGE,
+        "constants": {"v_max": features.V_MAX, "omega_max": features.OMEGA_MAX, "depth_range": layout.depth_range,
                       "goal_distance": features.GOAL_DISTANCE, "altitude": FLIGHT_ALTITUDE,
                       "workspace_half": WORKSPACE_HALF, "grid_rows": layout.rows,
-                      "grid_cols": layout.cols, "obstacle_min_value": OBSTACLE_MIN_VALUE},
+                      "grid_cols": layout.cols, "obstacle_min_value": obstacle_min_value(layout)},
         "camera": {"fov_h_deg": cam.fov_h_deg, "fov_v_deg": cam.fov_v_deg, "rows": cam.rows * vis.upscale,
                    "cols": cam.cols * vis.upscale, "forward_offset": cam.forward_offset,
                    "horizontal_reach": cam.horizontal_reach},

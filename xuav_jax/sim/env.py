@@ -15,11 +15,14 @@ Actions, both in [-1, 1] (paper III-A):
 Control runs at 10 Hz (the paper's camera rate) with ``substeps`` MJX physics steps inside.
 Episodes end on goal reached (within ``goal_radius``), crash (closer than ``d_crash`` to any
 obstacle surface), leaving the workspace (``|x|`` or ``|y|`` > 150 m from its centre) or the
-time limit; ``info['outcome']`` records which (see :data:`OUTCOMES`).  ``step`` does not
-reset: training wraps the env in :class:`xuav_jax.sim.wrappers.AutoReset`, and other trainers
-(Brax's) in their own wrappers.  Brax's ``AutoResetWrapper`` starts the next episode by
-putting back only the first state's physics and observation; ``step`` then puts back the
-episode's own info from ``info['episode_start']`` (see :meth:`NavEnv.replayed_start`).
+time limit; ``info['outcome']`` records which (see :data:`OUTCOMES`) and ``info['truncation']``
+is 1 on the time limit alone.  ``step`` does not reset the physics: a wrapper does
+(:mod:`xuav_jax.sim.wrappers`: ``AutoReset`` with a fresh episode, as training flies, and
+``wrap_for_brax_training``, the stack for Brax's trainers).  What the env owns it resets
+itself: on ``done``, ``step`` returns the episode's bookkeeping (step count, return, previous
+goal distance, wind) as :meth:`NavEnv.reset` drew it (``info['episode_start']``), as MuJoCo
+Playground's envs do, so a wrapper that puts back only the first physics state and
+observation (Brax's ``AutoResetWrapper``) replays the episode whole.
 ``EnvConfig(layouts=N)`` tiles N layouts in one world (see
 :func:`xuav_jax.scenes.layout.tiled`); each episode starts at a random one's centre.
 """
@@ -46,9 +49,7 @@ OUTCOMES = ("running", "success", "crash", "out_of_bounds", "time_limit")
 RUNNING, SUCCESS, CRASH, OUT_OF_BOUNDS, TIME_LIMIT = range(5)
 EPISODE_START = "episode_start"
 """info entry :meth:`NavEnv.reset` adds: the per-episode info (goal, origin, d_prev, wind) it
-drew, which a state replayed by Brax's ``AutoResetWrapper`` starts from again"""
-BRAX_FIRST_STATE = "first_pipeline_state"
-"""info entry of Brax's ``AutoResetWrapper``: the physics state it restores when an episode ends"""
+drew, which ``step`` puts back when an episode ends"""
 METRICS = ("success", "crash", "out_of_bounds", "time_limit", "episode_return", "episode_length", "overflow", "d_obs")
 
 
@@ -134,7 +135,7 @@ class NavEnv(Env):
         self._mjx_model, self._data0 = dynamics.physics_model()
         self.camera = depth.Camera(config.camera, self.tables, model)
         self.starts = starts.build_start_tables(
-            self.tables, centres, config.starts, config.camera, goal_distance=config.goal_distance,
+            self.camera, centres, config.starts, goal_distance=config.goal_distance,
             goal_radius=config.goal_radius, goal_table=config.goal_table, heading_table=config.heading_table)
 
     def fixed_start(self) -> "NavEnv":
@@ -273,28 +274,9 @@ class NavEnv(Env):
                   dist[jnp.argmax(ok)].astype(jnp.float32))
         return tuple(jnp.where(use, a, b) for a, b in zip(chosen, centre_pose))
 
-    def replayed_start(self, state: State) -> State:
-        """``state`` with its episode's info put back to the start's when its physics is at an
-        episode's start (MJX time 0, which every later step leaves).
-
-        Brax's ``AutoResetWrapper`` ends an episode by restoring only ``pipeline_state`` and
-        ``obs`` from ``info['first_pipeline_state']``/``info['first_obs']``; the step count,
-        return, previous goal distance (and wind) in ``info`` would run on, so that every
-        step after the first episode timed out.  On a replayed start they become those of
-        ``info['episode_start']`` (what :meth:`reset` drew for the state Brax replays), the
-        step count and return 0: each Brax episode replays its env's first one, as Brax intends.
-        """
-        fresh = state.pipeline_state.time == 0
-        start = {**state.info[EPISODE_START], "step_count": jnp.zeros((), jnp.int32),
-                 "episode_return": jnp.zeros((), jnp.float32)}
-        now = {k: state.info[k] for k in start}
-        put_back = jax.tree_util.tree_map(lambda a, b: jnp.where(fresh, a, b), start, now)
-        return state.replace(info={**state.info, **put_back})
-
     def step(self, state: State, action: jax.Array) -> State:
-        """One 10 Hz control step: physics, depth grid, reward eqs. (1)-(5), termination."""
-        if BRAX_FIRST_STATE in state.info and EPISODE_START in state.info:  # static: under Brax's AutoResetWrapper
-            state = self.replayed_start(state)
+        """One 10 Hz control step: physics, depth grid, reward eqs. (1)-(5), termination; on ``done``
+        the episode's bookkeeping in ``info`` is its start's again (module docstring)."""
         cfg, rcfg = self.config, self.config.reward
         a = jnp.clip(action, -1.0, 1.0)
         k_wind = k_noise = None
@@ -341,6 +323,8 @@ class NavEnv(Env):
         }
         info = dict(state.info, d_prev=d_now.astype(jnp.float32), step_count=steps, episode_return=f32(ep_return),
                     truncation=f32(timeout), outcome=outcome, **extra)
+        start = {**state.info[EPISODE_START], "step_count": jnp.zeros((), jnp.int32), "episode_return": jnp.zeros((), jnp.float32)}
+        info.update(jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), start, {k: info[k] for k in start}))
         return State(pipeline_state=data, obs=obs, reward=r, done=f32(done), metrics=metrics, info=info)
 
 

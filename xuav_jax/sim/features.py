@@ -8,10 +8,12 @@ depth features ``Depth_11 .. Depth_55`` row-major (row 1 = top of the image, col
 left; ``Depth_<r>_<c>`` when the grid has more than 9 rows or columns, so no name can be
 read two ways), then the four UAV state features.
 
-Depth feature (value in [0, 1]): ``f = (DEPTH_RANGE - depth) / DEPTH_RANGE`` for the
-closest planar depth ``depth`` (metres, along the optical axis) in the cell, and
-``f = 0`` when nothing lies within ``DEPTH_RANGE`` (vacant).  Larger means closer,
-and ``depth = DEPTH_RANGE * (1 - f)`` maps a non-zero feature back to metres exactly.
+Depth feature (value in [0, 1]): ``f = (R - depth) / R`` for the closest planar depth
+``depth`` (metres, along the optical axis) in the cell, and ``f = 0`` when nothing lies
+within the camera's range ``R`` (``CameraConfig.depth_range``, :data:`DEPTH_RANGE` = 20 m by
+default; vacant).  Larger means closer, and ``depth = R * (1 - f)`` maps a non-zero feature
+back to metres exactly.  The range travels with the layout (``FeatureLayout.depth_range``,
+:meth:`FeatureLayout.feature_to_depth`), so a reader of an observation takes it from there.
 
 State features (paper III-A symbols), the last four of every layout:
   * ``2D Distance``  d_txy / GOAL_DISTANCE       (1.0 at the start, 0 at the goal)
@@ -26,6 +28,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+
+import numpy as np
 
 DEPTH_RANGE = 20.0  # m, ZED 2 range used by the paper
 GOAL_DISTANCE = 120.0  # m, start-to-goal distance (paper V-A)
@@ -45,11 +49,14 @@ class FeatureLayout:
     """The observation of a ``rows x cols`` depth grid: names, counts and indices.
 
     ``CameraConfig.layout`` gives the env's; every consumer of an observation (policy card,
-    explanations, report, export) takes it from there rather than assuming 5 x 5.
+    explanations, report, export, deploy) takes it from there rather than assuming 5 x 5 or 20 m.
     """
 
     rows: int = 5
     cols: int = 5
+    depth_range: float = dataclasses.field(default=DEPTH_RANGE, compare=False)
+    """metres: the camera's range, hence feature <-> metres (module docstring); two layouts are
+    equal when their grids are (what a policy or a recording must match), whatever their ranges"""
 
     @property
     def num_depth(self) -> int:
@@ -105,6 +112,16 @@ class FeatureLayout:
             raise ValueError(f"{index} is not a depth feature index (0..{self.num_depth - 1})")
         return index // self.cols + 1, index % self.cols + 1
 
+    def feature_to_depth(self, value):
+        """Depth feature value(s) -> planar depth in metres (``inf`` for vacant, value 0)."""
+        value = np.asarray(value, dtype=np.float64)
+        return np.where(value > 0, self.depth_range * (1.0 - value), np.inf)
+
+    def depth_to_feature(self, depth):
+        """Planar depth(s) in metres -> depth feature value (0 beyond :attr:`depth_range`)."""
+        depth = np.asarray(depth, dtype=np.float64)
+        return np.where(depth < self.depth_range, (self.depth_range - depth) / self.depth_range, 0.0)
+
 
 DEFAULT_LAYOUT = FeatureLayout()
 """the paper's 5 x 5 grid (``CameraConfig()``'s)"""
@@ -128,16 +145,10 @@ def depth_cell(index: int) -> tuple[int, int]:
 
 
 def feature_to_depth(value):
-    """Depth feature value -> planar depth in metres (``inf`` for vacant, value 0)."""
-    import numpy as np
-
-    value = np.asarray(value, dtype=np.float64)
-    return np.where(value > 0, DEPTH_RANGE * (1.0 - value), np.inf)
+    """Depth feature value -> planar depth in metres (``inf`` for vacant, value 0), at the default 20 m range."""
+    return DEFAULT_LAYOUT.feature_to_depth(value)
 
 
 def depth_to_feature(depth):
-    """Planar depth in metres -> depth feature value (0 beyond ``DEPTH_RANGE``)."""
-    import numpy as np
-
-    depth = np.asarray(depth, dtype=np.float64)
-    return np.where(depth < DEPTH_RANGE, (DEPTH_RANGE - depth) / DEPTH_RANGE, 0.0)
+    """Planar depth in metres -> depth feature value (0 beyond the default 20 m range)."""
+    return DEFAULT_LAYOUT.depth_to_feature(depth)

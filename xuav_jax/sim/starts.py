@@ -1,7 +1,9 @@
 """Where episodes start and end: the goal, start-heading and start-pose tables of a scene.
 
 Resets are table look-ups, so every table holds the depth grid of its poses, computed once
-with the env's own camera.  For each workspace centre (one, or one per tiled layout):
+with the env's own camera (:class:`xuav_jax.sim.depth.Camera`, whichever its method), so an
+episode's first observation comes from the camera of its steps.  For each workspace centre (one,
+or one per tiled layout):
 
 * goal bearings: the bearings whose goal point, ``goal_distance`` from the centre at flight
   altitude, clears every obstacle surface by ``GOAL_CLEARANCE`` (paper V-A: a random goal
@@ -10,7 +12,9 @@ with the env's own camera.  For each workspace centre (one, or one per tiled lay
 * random starts (``random_start_prob > 0``): clear spots of the workspace at rest;
 * near-goal starts (``near_goal_start_prob > 0``): clear spots a few metres from a table goal.
 
-:func:`build_start_tables` returns them as one :class:`StartTables` (a ``flax.struct``).
+:func:`build_start_tables` returns them as one :class:`StartTables` (a ``flax.struct``).  The host
+side is numpy; the device work is two compiled programs (the clearance of a batch of points,
+one per batch shape, and the depth grids of every tabulated pose in one call).
 """
 
 from __future__ import annotations
@@ -91,33 +95,44 @@ class StartTables:
 
 
 def clearance_fn(tables: depth.SceneTables):
-    """Jitted distance (M,) from planar positions (M, 2) at flight altitude to the nearest obstacle surface."""
+    """Distance (M,) from planar positions (M, 2) at flight altitude to the nearest obstacle surface,
+    and its gradient (M, 2): jitted, numpy float32 in and out."""
     def one(q):
         return depth.nearest_obstacle(tables, jnp.concatenate([q, jnp.full((1,), FLIGHT_ALTITUDE, jnp.float32)]))
 
-    return jax.jit(jax.vmap(one)), jax.jit(jax.vmap(jax.grad(one)))
+    dist, grad = jax.jit(jax.vmap(one)), jax.jit(jax.vmap(jax.grad(one)))
+    return (lambda p: np.asarray(dist(np.asarray(p, np.float32))),
+            lambda p: np.asarray(grad(np.asarray(p, np.float32))))
 
 
-def goal_bearings(tables: depth.SceneTables, centres: np.ndarray, goal_distance: float, count: int) -> list[np.ndarray]:
-    """Per centre, the bearings (of ``count`` evenly spaced) whose goal clears the obstacles by ``GOAL_CLEARANCE``."""
+def goal_bearings(tables: depth.SceneTables, centres: np.ndarray, goal_distance: float, count: int,
+                  clearance=None) -> list[np.ndarray]:
+    """Per centre, the bearings (of ``count`` evenly spaced) whose goal clears the obstacles by ``GOAL_CLEARANCE``
+    (``clearance``: :func:`clearance_fn`'s first, made here if not given)."""
     bearings = np.arange(count) * 2 * np.pi / count
-    clearance, _ = clearance_fn(tables)
+    clearance = clearance or clearance_fn(tables)[0]
     out = []
     for cx, cy in centres:
         points = np.stack([cx + goal_distance * np.cos(bearings), cy + goal_distance * np.sin(bearings)], -1)
-        ok = np.asarray(clearance(jnp.asarray(points, jnp.float32))) >= GOAL_CLEARANCE
+        ok = clearance(points) >= GOAL_CLEARANCE
         if not ok.any():
             raise SceneError("no goal bearing clears the obstacles; the scene is unusable")
         out.append(bearings[ok])
     return out
 
 
-def _grids(tables, cam, xy: jax.Array, yaw: jax.Array) -> jax.Array:
-    """Depth features (T, N, cells) at poses (T, N, 2) / (T, N), in chunks of 64."""
-    if xy.shape[1] == 0:
-        return jnp.zeros(xy.shape[:2] + (cam.layout.num_depth,), jnp.float32)
-    at = jax.jit(lambda p, y: jax.lax.map(lambda a: depth.grid_features(tables, a[0], a[1], cam)[0], (p, y), batch_size=64))
-    return jnp.stack([at(p, y) for p, y in zip(xy, yaw)])
+def pose_grids(camera: depth.Camera):
+    """Depth features (M, cells) at poses xy (M, 2), yaw (M,) from ``camera`` (noiseless), in chunks
+    of 64: one jitted program, numpy float32 in and out."""
+    at = jax.jit(lambda p, y: jax.lax.map(lambda a: camera.features(a[0], a[1])[0], (p, y), batch_size=64))
+    cells = camera.cfg.layout.num_depth
+
+    def grids(xy, yaw):
+        if len(xy) == 0:
+            return np.zeros((0, cells), np.float32)
+        return np.asarray(at(np.asarray(xy, np.float32), np.asarray(yaw, np.float32)))
+
+    return grids
 
 
 def _random_starts(cfg: StartConfig, centres, clearance, away) -> tuple[np.ndarray, np.ndarray]:
@@ -132,13 +147,13 @@ def _random_starts(cfg: StartConfig, centres, clearance, away) -> tuple[np.ndarr
             if len(found) >= cfg.start_table:
                 break
             p = rng.uniform(-half, half, size=(2 * cfg.start_table, 2)) + (cx, cy)
-            d = np.asarray(clearance(jnp.asarray(p, jnp.float32)))
+            d = clearance(p)
             found = np.concatenate([found, p[(d >= cfg.start_clearance) & (d <= cfg.start_clearance_max)]])[: cfg.start_table]
         if len(found) < cfg.start_table:
             raise SceneError("too few clear random start positions; the scene is unusable")
         yaw = rng.uniform(-np.pi, np.pi, size=cfg.start_table)
         if cfg.start_facing_obstacle:  # -grad d points at the nearest surface
-            g = np.asarray(away(jnp.asarray(found, jnp.float32)))
+            g = away(found)
             yaw = np.arctan2(-g[:, 1], -g[:, 0]) + rng.uniform(-np.pi / 4, np.pi / 4, size=cfg.start_table)
         xys.append(found)
         yaws.append(np.arctan2(np.sin(yaw), np.cos(yaw)))
@@ -161,7 +176,7 @@ def _near_goal_starts(cfg: StartConfig, centres, bearings, goal_distance: float,
             r = goal_radius + 1.0 + cfg.near_goal_reach * rng.uniform(size=len(b))
             phi = rng.uniform(-np.pi, np.pi, len(b))
             p = g + r[:, None] * np.stack([np.cos(phi), np.sin(phi)], 1)
-            d = np.asarray(clearance(jnp.asarray(p, jnp.float32)))
+            d = clearance(p)
             ok = (d >= cfg.start_clearance) & np.all(np.abs(p - (cx, cy)) <= WORKSPACE_HALF - cfg.near_goal_border, axis=1)
             xy, goal = np.concatenate([xy, p[ok]])[: cfg.start_table], np.concatenate([goal, g[ok]])[: cfg.start_table]
         if len(xy) < cfg.start_table:
@@ -172,28 +187,34 @@ def _near_goal_starts(cfg: StartConfig, centres, bearings, goal_distance: float,
     return (np.stack(out[k]) for k in ("xy", "goal", "yaw"))
 
 
-def build_start_tables(tables: depth.SceneTables, centres: np.ndarray, cfg: StartConfig, cam: depth.CameraConfig, *,
-                       goal_distance: float, goal_radius: float, goal_table: int, heading_table: int) -> StartTables:
-    """Every start and goal table of a scene (host side, once)."""
-    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    clearance, away = clearance_fn(tables)
-    per_tile = goal_bearings(tables, centres, goal_distance, goal_table)
+def build_start_tables(camera: depth.Camera, centres: np.ndarray, cfg: StartConfig, *, goal_distance: float,
+                       goal_radius: float, goal_table: int, heading_table: int) -> StartTables:
+    """Every start and goal table of a scene (host side, once), the depth grids by ``camera``."""
+    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    clearance, away = clearance_fn(camera.tables)
+    per_tile = goal_bearings(camera.tables, centres, goal_distance, goal_table, clearance)
     width = max(len(b) for b in per_tile)
     headings = f32(np.arange(heading_table) * 2 * np.pi / heading_table - np.pi)
-    centre_grid = jax.jit(lambda c: jax.lax.map(lambda y: depth.grid_features(tables, c, y, cam)[0], headings, batch_size=64))
     t = len(centres)
     empty = (np.zeros((t, 0, 2)), np.zeros((t, 0)))
     random_xy, random_yaw = _random_starts(cfg, centres, clearance, away) if cfg.random_start_prob > 0 else empty
     stored = [np.asarray(f32(b), np.float64) for b in per_tile]  # the bearings as the goal table holds them
     near_xy, near_goal, near_yaw = (_near_goal_starts(cfg, centres, stored, goal_distance, goal_radius, clearance)
                                     if cfg.near_goal_start_prob > 0 else (*empty[:1], *empty))
+    # every tabulated pose's grid in one call: the centres' headings, the random starts, the near-goal starts
+    poses = [(np.repeat(f32(centres)[:, None], heading_table, 1), np.broadcast_to(headings, (t, heading_table))),
+             (f32(random_xy), f32(random_yaw)), (f32(near_xy), f32(near_yaw))]
+    grids = pose_grids(camera)(np.concatenate([xy.reshape(-1, 2) for xy, _ in poses]),
+                               np.concatenate([yaw.reshape(-1) for _, yaw in poses]))
+    ends = np.cumsum([yaw.size for _, yaw in poses])[:-1]
+    centre_depth, random_depth, near_depth = (g.reshape(yaw.shape + (-1,)) for g, (_, yaw) in zip(np.split(grids, ends), poses))
+    put = jnp.asarray  # numpy -> device, no compiled program
     return StartTables(
-        centres=f32(centres),
-        goal_bearings=f32([np.pad(b, (0, width - len(b)), mode="edge") for b in per_tile]),
-        goal_counts=jnp.asarray([len(b) for b in per_tile], jnp.int32),
-        headings=headings,
-        centre_depth=jnp.stack([centre_grid(c) for c in f32(centres)]),
-        random_xy=f32(random_xy), random_yaw=f32(random_yaw), random_depth=_grids(tables, cam, f32(random_xy), f32(random_yaw)),
-        near_xy=f32(near_xy), near_goal=f32(near_goal), near_yaw=f32(near_yaw),
-        near_depth=_grids(tables, cam, f32(near_xy), f32(near_yaw)),
+        centres=put(f32(centres)),
+        goal_bearings=put(f32([np.pad(b, (0, width - len(b)), mode="edge") for b in per_tile])),
+        goal_counts=put(np.asarray([len(b) for b in per_tile], np.int32)),
+        headings=put(headings),
+        centre_depth=put(centre_depth),
+        random_xy=put(f32(random_xy)), random_yaw=put(f32(random_yaw)), random_depth=put(random_depth),
+        near_xy=put(f32(near_xy)), near_goal=put(f32(near_goal)), near_yaw=put(f32(near_yaw)), near_depth=put(near_depth),
     )

@@ -69,8 +69,8 @@ class CameraConfig:
 
     @property
     def layout(self) -> features.FeatureLayout:
-        """The observation this grid gives: feature names, counts and indices."""
-        return features.FeatureLayout(self.grid_rows, self.grid_cols)
+        """The observation this grid gives: feature names, counts, indices and the depth encoding (range)."""
+        return features.FeatureLayout(self.grid_rows, self.grid_cols, float(self.depth_range))
 
     @property
     def cols(self) -> int:
