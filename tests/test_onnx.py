@@ -54,6 +54,8 @@ def test_onnxruntime_flies_as_numpy_forward_on_10000_recorded_observations(flown
     reference = numpy_forward(_params(default_policy()), obs)
     assert actions.shape == (OBSERVATIONS, features.NUM_ACTIONS) and actions.dtype == np.float32
     assert np.abs(actions - reference).max() <= 1e-5
+    assert np.abs(actions).max() <= 1.0, "the graph clips to the action space Box(-1, 1)"
+    assert [n.op_type for n in onnx.load(str(out)).graph.node][-2:] == ["Tanh", "Clip"]
     assert np.abs(actions - flown_actions).max() <= 1e-5, "the actions the policy flew (jax)"
     assert actions.std(axis=0).min() > 0.05, "the recorded observations should exercise both commands"
     one = _session(out).run(["action"], {"obs": obs[123:124]})[0]  # any batch size, one included

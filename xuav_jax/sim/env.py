@@ -121,7 +121,12 @@ def relative_yaw(xy, yaw, goal):
 
 class NavEnv(Env):
     """UAV point-to-goal navigation; the observation is :attr:`layout`'s features (29 for the default
-    5 x 5 depth grid, see :mod:`xuav_jax.sim.features`)."""
+    5 x 5 depth grid, see :mod:`xuav_jax.sim.features`).
+
+    With Brax's trainers pass the env's stack: ``ppo.train(environment=env, ...,
+    wrap_env_fn=xuav_jax.sim.wrappers.wrap_for_brax_training)`` (time-outs stay truncations; the
+    pinned brax needs no patch); docs/interop.md.
+    """
 
     def __init__(self, model, config: EnvConfig = EnvConfig(), scene_name: str = "scene", centres=None):
         tree.validate(config)

@@ -13,8 +13,8 @@ or one per tiled layout):
 * near-goal starts (``near_goal_start_prob > 0``): clear spots a few metres from a table goal.
 
 :func:`build_start_tables` returns them as one :class:`StartTables` (a ``flax.struct``).  The host
-side is numpy; the device work is two compiled programs (the clearance of a batch of points,
-one per batch shape, and the depth grids of every tabulated pose in one call).
+side is numpy; the device work is a few compiled programs: the clearance of a batch of points
+(one per batch shape) and the depth grids of a batch of poses (one per table length).
 """
 
 from __future__ import annotations
@@ -201,20 +201,19 @@ def build_start_tables(camera: depth.Camera, centres: np.ndarray, cfg: StartConf
     stored = [np.asarray(f32(b), np.float64) for b in per_tile]  # the bearings as the goal table holds them
     near_xy, near_goal, near_yaw = (_near_goal_starts(cfg, centres, stored, goal_distance, goal_radius, clearance)
                                     if cfg.near_goal_start_prob > 0 else (*empty[:1], *empty))
-    # every tabulated pose's grid in one call: the centres' headings, the random starts, the near-goal starts
-    poses = [(np.repeat(f32(centres)[:, None], heading_table, 1), np.broadcast_to(headings, (t, heading_table))),
-             (f32(random_xy), f32(random_yaw)), (f32(near_xy), f32(near_yaw))]
-    grids = pose_grids(camera)(np.concatenate([xy.reshape(-1, 2) for xy, _ in poses]),
-                               np.concatenate([yaw.reshape(-1) for _, yaw in poses]))
-    ends = np.cumsum([yaw.size for _, yaw in poses])[:-1]
-    centre_depth, random_depth, near_depth = (g.reshape(yaw.shape + (-1,)) for g, (_, yaw) in zip(np.split(grids, ends), poses))
+    # per workspace and table: one jitted program per table length (H headings, N start poses)
+    grids = pose_grids(camera)
+    cells = camera.cfg.layout.num_depth
+    centre = np.stack([grids(np.broadcast_to(c, (heading_table, 2)), headings) for c in f32(centres)])
+    random_depth, near_depth = (np.stack([grids(p, y) for p, y in zip(f32(xy), f32(yaw))]).reshape(yaw.shape + (cells,))
+                                for xy, yaw in ((random_xy, random_yaw), (near_xy, near_yaw)))
     put = jnp.asarray  # numpy -> device, no compiled program
     return StartTables(
         centres=put(f32(centres)),
         goal_bearings=put(f32([np.pad(b, (0, width - len(b)), mode="edge") for b in per_tile])),
         goal_counts=put(np.asarray([len(b) for b in per_tile], np.int32)),
         headings=put(headings),
-        centre_depth=put(centre_depth),
+        centre_depth=put(centre),
         random_xy=put(f32(random_xy)), random_yaw=put(f32(random_yaw)), random_depth=put(random_depth),
         near_xy=put(f32(near_xy)), near_goal=put(f32(near_goal)), near_yaw=put(f32(near_yaw)), near_depth=put(near_depth),
     )
