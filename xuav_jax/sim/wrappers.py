@@ -103,9 +103,10 @@ class BraxFreshReset(Wrapper):
         def pick(a, b):
             return jnp.where(done.reshape(done.shape + (1,) * (b.ndim - done.ndim)), a, b)
 
-        own = {k: pick(fresh.info[k], state.info[k]) for k in fresh.info if k not in TRANSITION_KEYS}
-        ps, obs = jax.tree_util.tree_map(pick, (fresh.pipeline_state, fresh.obs), (state.pipeline_state, state.obs))
-        return state.replace(pipeline_state=ps, obs=obs, info={**state.info, **own})
+        own = [k for k in fresh.info if k not in TRANSITION_KEYS]
+        ps, obs, info = jax.tree_util.tree_map(pick, (fresh.pipeline_state, fresh.obs, {k: fresh.info[k] for k in own}),
+                                               (state.pipeline_state, state.obs, {k: state.info[k] for k in own}))
+        return state.replace(pipeline_state=ps, obs=obs, info={**state.info, **info})
 
 
 def wrap_for_brax_training(env: Env, episode_length: int = 1000, action_repeat: int = 1, randomization_fn=None,
