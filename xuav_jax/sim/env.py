@@ -21,8 +21,9 @@ is 1 on the time limit alone.  ``step`` does not reset the physics: a wrapper do
 ``wrap_for_brax_training``, the stack for Brax's trainers).  What the env owns it resets
 itself: on ``done``, ``step`` returns the episode's bookkeeping (step count, return, previous
 goal distance, wind) as :meth:`NavEnv.reset` drew it (``info['episode_start']``), as MuJoCo
-Playground's envs do, so a wrapper that puts back only the first physics state and
-observation (Brax's ``AutoResetWrapper``) replays the episode whole.
+Playground's envs do, and a step from physics at time 0 (an episode's start) starts from it,
+so a wrapper that puts back only the first physics state and observation (Brax's
+``AutoResetWrapper``, after the env's time limit or its own) replays the episode whole.
 ``EnvConfig(layouts=N)`` tiles N layouts in one world (see
 :func:`xuav_jax.scenes.layout.tiled`); each episode starts at a random one's centre.
 """
@@ -281,7 +282,11 @@ class NavEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """One 10 Hz control step: physics, depth grid, reward eqs. (1)-(5), termination; on ``done``
-        the episode's bookkeeping in ``info`` is its start's again (module docstring)."""
+        the episode's bookkeeping in ``info`` is its start's again (module docstring).  A state whose
+        physics is at time 0 is at an episode's start, whoever put it there (a reset, or a wrapper
+        that restores the first state after a time limit of its own, which the env never saw end):
+        its bookkeeping is the start's too."""
+        state = state.replace(info=self._start_bookkeeping(state.info, state.pipeline_state.time == 0))
         cfg, rcfg = self.config, self.config.reward
         a = jnp.clip(action, -1.0, 1.0)
         k_wind = k_noise = None
@@ -328,9 +333,16 @@ class NavEnv(Env):
         }
         info = dict(state.info, d_prev=d_now.astype(jnp.float32), step_count=steps, episode_return=f32(ep_return),
                     truncation=f32(timeout), outcome=outcome, **extra)
-        start = {**state.info[EPISODE_START], "step_count": jnp.zeros((), jnp.int32), "episode_return": jnp.zeros((), jnp.float32)}
-        info.update(jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), start, {k: info[k] for k in start}))
-        return State(pipeline_state=data, obs=obs, reward=r, done=f32(done), metrics=metrics, info=info)
+        return State(pipeline_state=data, obs=obs, reward=r, done=f32(done), metrics=metrics,
+                     info=self._start_bookkeeping(info, done))
+
+    @staticmethod
+    def _start_bookkeeping(info: dict, where: jax.Array) -> dict:
+        """``info`` with the episode's bookkeeping (step count and return 0, the rest as
+        :meth:`reset` drew it: ``info['episode_start']``) where ``where`` is True."""
+        start = {**info[EPISODE_START], "step_count": jnp.zeros((), jnp.int32), "episode_return": jnp.zeros((), jnp.float32)}
+        now = {k: info[k] for k in start}
+        return {**info, **jax.tree_util.tree_map(lambda a, b: jnp.where(where, a, b), start, now)}
 
 
 def make_env(config: EnvConfig | str = "suburban", *, path: str | None = None, seeds=None) -> NavEnv:

@@ -207,7 +207,7 @@ def build_start_tables(camera: depth.Camera, centres: np.ndarray, cfg: StartConf
     centre = np.stack([grids(np.broadcast_to(c, (heading_table, 2)), headings) for c in f32(centres)])
     random_depth, near_depth = (np.stack([grids(p, y) for p, y in zip(f32(xy), f32(yaw))]).reshape(yaw.shape + (cells,))
                                 for xy, yaw in ((random_xy, random_yaw), (near_xy, near_yaw)))
-    put = jnp.asarray  # numpy -> device, no compiled program
+    put = jax.device_put  # numpy -> device without a compiled program (jnp.asarray compiles one per shape)
     return StartTables(
         centres=put(f32(centres)),
         goal_bearings=put(f32([np.pad(b, (0, width - len(b)), mode="edge") for b in per_tile])),
