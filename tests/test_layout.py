@@ -76,8 +76,6 @@ def arrows_pointing_up() -> dict[tuple[str, str], list[str]]:
     return arrows
 
 
-@pytest.mark.xfail(strict=True, reason="4 today: scenes -> sim and config (scenes --check reads env settings), "
-                                       "explain and report -> eval (eval.recording_for, the explain branch's)")
 def test_at_most_two_arrows_point_up():
     arrows = arrows_pointing_up()
     assert len(arrows) <= 2, "\n".join(f"{a} -> {b}: {', '.join(where)}" for (a, b), where in arrows.items())

@@ -139,24 +139,22 @@ def writable_file(path, what: str | None = None) -> Path:
     return path
 
 
-def add_attribution_arguments(parser: argparse.ArgumentParser, method_default: str | None = "default",
+def add_attribution_arguments(parser: argparse.ArgumentParser, attribution, method_default: str | None = "default",
                               method_note: str = "", reference_note: str = "") -> None:
-    """``--method`` (an attribution method of :data:`xuav_jax.explain.attribution.METHODS`) and
-    ``--reference`` (what its contributions are measured against), the same on every command
-    that explains (explain, report, deploy).  ``method_default``: ``"default"`` for the package's
-    default method, or what the command passes on (None: it picks by mode, ``method_note`` says how)."""
-    # imported here, not at the top: every command imports this module, and only the explaining
-    # ones need the attribution registry (it imports JAX, about 1 s of a bare --help)
-    from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
-
-    default = DEFAULT_METHOD if method_default == "default" else method_default
+    """``--method`` (an attribution method of ``attribution.METHODS``) and ``--reference`` (what
+    its contributions are measured against), the same on every command that explains (explain,
+    report, deploy).  ``attribution``: the module :mod:`xuav_jax.explain.attribution`, passed
+    by the command (this floor imports no room above it).  ``method_default``: ``"default"`` for
+    the package's default method, or what the command passes on (None: it picks by mode,
+    ``method_note`` says how)."""
+    default = attribution.DEFAULT_METHOD if method_default == "default" else method_default
     note = method_note or "; gradient is the paper's"
-    parser.add_argument("--method", default=default, choices=tuple(METHODS),
-                        help=f"attribution method (default {DEFAULT_METHOD}{note})")
-    parser.add_argument("--reference", default=DEFAULT_REFERENCE,
-                        help=f"what contributions are measured against: {' or '.join(REFERENCES)} (of the recording), "
-                             f"or one comma-separated value per feature, 29 for the 5x5 grid (default {DEFAULT_REFERENCE}"
-                             f"{reference_note})")
+    parser.add_argument("--method", default=default, choices=tuple(attribution.METHODS),
+                        help=f"attribution method (default {attribution.DEFAULT_METHOD}{note})")
+    parser.add_argument("--reference", default=attribution.DEFAULT_REFERENCE,
+                        help=f"what contributions are measured against: {' or '.join(attribution.REFERENCES)} (of the "
+                             f"recording), or one comma-separated value per feature, 29 for the 5x5 grid (default "
+                             f"{attribution.DEFAULT_REFERENCE}{reference_note})")
 
 
 class ConfigScope(NamedTuple):

@@ -36,6 +36,7 @@ from pathlib import Path
 from xuav_jax import cli
 from xuav_jax.files import portable
 from xuav_jax.cli import OneLineParser, UsageError
+from xuav_jax.explain import attribution
 from xuav_jax.explain.attribution import DEFAULT_METHOD
 from xuav_jax.scenes.layout import WORKSPACE_HALF
 from xuav_jax.sim.features import OMEGA_MAX, V_MAX
@@ -108,7 +109,7 @@ def build_parser() -> OneLineParser:
                    help=f"--replay: camera rate in Hz, {RATE_BOUNDS[0]:g}..{RATE_BOUNDS[1]:g} (default 10, the paper's)")
     p.add_argument("--fast", action="store_true", help="--replay: feed frames as fast as possible, not at --rate")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the recording's, else the shipped one)")
-    cli.add_attribution_arguments(p, None, method_note="; --image: gradient, the paper's, which needs no reference",
+    cli.add_attribution_arguments(p, attribution, None, method_note="; --image: gradient, the paper's, which needs no reference",
                                   reference_note="; --image: vacant or the values")
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="frames per explained window (default 5 = 0.5 s at 10 Hz)")

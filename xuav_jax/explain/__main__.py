@@ -35,6 +35,7 @@ from xuav_jax import cli
 from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.config import Config
 from xuav_jax.explain import distinguishable_windows, explain_window, nearest_windows
+from xuav_jax.explain import attribution
 from xuav_jax.explain.attribution import get_method, make_attribution
 from xuav_jax.explain.sources import episodes_for, needs_mean, parse_reference
 from xuav_jax.explain.visual import (
@@ -64,7 +65,7 @@ def build_parser() -> OneLineParser:
                    help="first step W of the window (default: every window of the episode, one line each)")
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
-    cli.add_attribution_arguments(p)
+    cli.add_attribution_arguments(p, attribution)
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recording names)")
     p.add_argument("--episodes", type=cli.episodes, default=100,

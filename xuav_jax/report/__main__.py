@@ -38,7 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="which evaluation recording")
     p.add_argument("--episode", type=cli.integer(0, None, "--episode"), default=0,
                    help="the flight the page opens on, and the one --video renders")
-    cli.add_attribution_arguments(p)
+    from xuav_jax.explain import attribution  # here: the registry imports JAX, about 1 s of a bare --help
+
+    cli.add_attribution_arguments(p, attribution)
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
