@@ -15,7 +15,6 @@ by the evaluation table's rows.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
