@@ -123,9 +123,9 @@ def writable_file(path, what: str | None = None) -> Path:
     """``path`` if a file can be written there (its folder by :func:`writable_folder`); creates nothing."""
     path = Path(path)
     name = what or str(path)
+    files.check_name(path, name)  # first: stat of an over-long name raises
     if path.is_dir():
         raise UsageError(f"cannot write {name}: it is a folder")
-    files.check_name(path, name)
     files.check_replaceable(path, name)
     try:
         writable_folder(path.parent, name)
