@@ -188,7 +188,6 @@ EXPLAIN = [
     (["--recording", "{files}/good.npz", "--out", "{files}/a_file/x"], "a_file is not a folder"),
     (["--recording", "{files}/good.npz", "--episode", "1", "--out", "/proc/x"], "cannot write to /proc/x"),
     (["--recording", "{files}/good.npz", "--episode", "1", "--out", "{files}/a_file/all"], "a_file is not a folder"),
-    (["--episode", "100"], "episode 100 is not in the evaluation of 100 episodes"),
     (["--recording", "{files}/nan_obs.npz"], "nan_obs.npz has non-finite obs (episode 0, step 0)"),
     (["--recording", "{files}/inf_action.npz"], "inf_action.npz has non-finite action (episode 2, step 1)"),
     (["--recording", "{files}/nan_xy.npz"], "nan_xy.npz has non-finite xy (episode 1, step 0)"),

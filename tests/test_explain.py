@@ -109,14 +109,14 @@ def test_yaw_classes(w, expected):
 
 
 def test_held_classes_use_the_papers_thresholds():
-    assert velocity_held(np.array([3.0, 3.1, 2.9, 3.15, 2.85]))  # every step within 0.2 m/s of the first
-    assert not velocity_held(np.array([3.0, 3.1, 2.9, 3.25, 3.0]))  # one step 0.25 m/s away
-    assert heading_held(np.array([2.0, -4.9, 0.0, 4.9, 1.0]))  # every step under 5 deg/s
-    assert not heading_held(np.array([2.0, -5.0, 0.0, 1.0, 1.0]))
+    assert velocity_held(np.array([5.3, 4.9, 5.15, 5.1, 5.13]))  # ends 0.17 m/s from where it began
+    assert not velocity_held(np.array([3.0, 3.1, 2.9, 3.25, 3.25]))  # ends 0.25 m/s away, not steadily: '-'
+    assert heading_held(np.array([12.0, -8.0, 0.0, 4.9, 1.0]))  # a mean of 2 deg/s
+    assert not heading_held(np.array([-3.9, -12.0, -7.8, -8.8, -7.8]))  # a mean of -8 deg/s, not a turn at every step
     steady = np.zeros((5, 2))  # 4 m/s, no turn
     assert window_classes(steady) == {"Velocity": HELD, "Yaw Rate": HELD}
     wavering = steady.copy()
-    wavering[:, 1] = np.radians([3.0, -8.0, 2.0, 8.0, 0.0]) / features.OMEGA_MAX  # under and over 5 deg/s: neither
+    wavering[:, 1] = np.radians([-3.9, -12.0, -7.8, -8.8, -7.8]) / features.OMEGA_MAX  # no turn, not held: '-'
     assert window_classes(wavering) == {"Velocity": HELD, "Yaw Rate": NONE}
     turning = steady.copy()
     turning[:, 1] = 0.3  # a gradual right turn: the paper's window, its classes unchanged

@@ -5,11 +5,9 @@ is the paper's) and ``--reference`` what the contributions are measured against 
 ``vacant`` or one comma-separated number per feature, 29 for the 5 x 5 grid; the gradient needs none).
 
 Reads the evaluation recording ``runs/eval/<scene>/episodes.npz`` (``python -m xuav_jax.eval``
-writes it).  If there is none, or it was flown by other weights than the policy that explains
-it, only the episode asked for is flown, the same flight as in that evaluation (same seed, same
-policy), when the recording mean the reference needs is on record (``results/table.json``,
-``python -m xuav_jax.release table``) or none is needed; else the whole evaluation is flown
-again; either way it says so.
+writes it); if there is none, or it was flown by other weights than the policy that explains
+it, it flies that evaluation again deterministically (same seed, same policy, same flights),
+writes it there and says so.
 
 With ``--window W``: prints the textual explanation of steps ``W .. W + size - 1`` and writes,
 under ``runs/explain/<scene>/ep<k>_w<W>/``: ``explanation.json`` (attributions, classes, chosen
@@ -26,7 +24,6 @@ The env a flight and the visual fly takes ``--set env.PATH=VALUE`` and ``--env.P
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import sys
 from pathlib import Path
@@ -36,7 +33,7 @@ from xuav_jax.cli import OneLineParser, UsageError
 from xuav_jax.config import Config
 from xuav_jax.explain import distinguishable_windows, explain_window, nearest_windows
 from xuav_jax.explain.attribution import get_method, make_attribution
-from xuav_jax.explain.sources import episodes_for, needs_mean, parse_reference
+from xuav_jax.explain.sources import parse_reference, recording_for
 from xuav_jax.explain.visual import (
     Renderer,
     VisualConfig,
@@ -68,9 +65,9 @@ def build_parser() -> OneLineParser:
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recording names)")
     p.add_argument("--episodes", type=cli.episodes, default=100,
-                   help="episodes of the evaluation the flights are of when there is no recording")
+                   help="episodes of the evaluation to re-run when there is no recording")
     p.add_argument("--seed", type=cli.seed, default=0,
-                   help="seed of the evaluation the flights are of when there is no recording")
+                   help="seed of the evaluation to re-run when there is no recording")
     p.add_argument("--out", default=None,
                    help="output folder (default runs/explain/<scene>/ep<k>_w<W>, or ep<k> without --window)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
@@ -87,20 +84,17 @@ def _run(args) -> int:
     k = args.episode
     base = Path("runs") / "explain" / args.scene
     out = Path(args.out) if args.out else base / (f"ep{k}" if args.window is None else f"ep{k}_w{args.window}")
-    cli.writable_folder(out)  # before the recording is read or flown; made when the first file is written
+    cli.writable_folder(out)  # before the recording is read or re-flown; made when the first file is written
     method = get_method(args.method)
     layout = env_config.camera.layout
     if method.uses_reference:
         parse_reference(args.reference, None, layout)  # a bad --reference: before a flight
-    env = functools.lru_cache(maxsize=1)(lambda: make_env(env_config))  # built once: for a flight and the visual
-    rec, rec_path, checkpoint, (index,) = episodes_for(
-        env_config, [k], args.recording, args.checkpoint, args.episodes, args.seed,
-        mean_needed=needs_mean(method.uses_reference, args.reference),
-        notify=lambda message: print(message, file=sys.stderr), env=env)
-    flown_alone = "episodes" in rec
+    rec, rec_path, checkpoint = recording_for(env_config, args.recording, args.checkpoint, args.episodes, args.seed,
+                                              notify=lambda message: print(message, file=sys.stderr))
     n_eps = rec["obs"].shape[1]
-    if not flown_alone and k >= n_eps:
+    if k >= n_eps:
         raise UsageError(f"episode {k} is not in {rec_path} (episodes 0..{n_eps - 1})")
+    index = k
     length = int(rec["length"][index])
     ws = args.window_size
     if length < ws:
@@ -114,15 +108,11 @@ def _run(args) -> int:
     attribute = make_attribution(policy_fn, method.name, reference)
     obs, act = rec["obs"][:length, index], rec["action"][:length, index]
     outcome = str(rec["outcome_names"][int(rec["outcome"][index])]) if "outcome_names" in rec else str(int(rec["outcome"][index]))
-    source = {"scene": args.scene, "episode": k,
-              "recording": None if flown_alone else portable(rec_path),
-              "flown_alone": (f"episode {k} of the evaluation of {args.episodes} episodes, seed {args.seed}"
-                              if flown_alone else None),
-              "checkpoint": portable(checkpoint), "method": method.name, "units": method.units,
+    source = {"scene": args.scene, "episode": k, "recording": portable(rec_path), "checkpoint": portable(checkpoint), "method": method.name, "units": method.units,
               "reference": None if reference is None else dict(zip(layout.names, map(float, reference)))}
     if args.window is None:
         return _episode(out, source, attribute, obs, act, k, length, outcome, ws, layout, method)
-    return _window(out, source, attribute, obs, act, k, outcome, args, layout, method, rec, index, env, env_config)
+    return _window(out, source, attribute, obs, act, k, outcome, args, layout, method, rec, index, env_config)
 
 
 def _contributions(method) -> bool:
@@ -156,7 +146,7 @@ def _episode(out: Path, source: dict, attribute, obs, act, k: int, length: int, 
 
 
 def _window(out: Path, source: dict, attribute, obs, act, k: int, outcome: str, args, layout, method, rec: dict,
-            index: int, env, env_config: EnvConfig) -> int:
+            index: int, env_config: EnvConfig) -> int:
     """One window: its text, ``explanation.json`` and the plots."""
     w, ws = args.window, args.window_size
     e = explain_window(attribute, obs, act, w, ws, layout=layout, contributions=_contributions(method))
@@ -175,8 +165,7 @@ def _window(out: Path, source: dict, attribute, obs, act, k: int, outcome: str, 
     payload = {**source, **e.to_json(), "steady": e.steady, "nearest_distinguishable_windows": nearest}
     if not args.no_plots:
         seed = int(rec.get("scene_seed", -1))
-        recorded = dataclasses.replace(env_config, scene_seed=None if seed < 0 else seed)
-        scene_env = env() if recorded == env_config else make_env(recorded)  # the recording's layout
+        scene_env = make_env(dataclasses.replace(env_config, scene_seed=None if seed < 0 else seed))
         cfg = VisualConfig()
         image = Renderer(scene_env, cfg)(rec["xy"][w, index], rec["yaw"][w, index])
         chosen_depth = sorted({i for v in e.chosen.values() for i in v})

@@ -8,11 +8,13 @@ size.  Anything else is ``-`` (no distinguishable change).
 
 Beyond the paper, which explains only windows with a class, a window whose actions are all
 ``-`` is *steady* where the command is held, read with the same thresholds: the velocity is
-held (:data:`HELD`) when its command stays within ``velocity_min_change`` (0.2 m/s) of the
-window's first step at every step (no step is a distinguishable change from the first), the
-heading is held when the yaw-rate command is smaller than ``yaw_min_deg_s`` (5 deg/s) in size at
-every step (no step could belong to a turn).  A held action is always ``-`` to the paper; an
-action that is neither (a wavering command) stays ``-``.  :func:`window_classes` gives a
+held (:data:`HELD`) when its command ends the window within ``velocity_min_change`` (0.2 m/s) of
+where it began (the paper's own "no distinguishable change"), the heading is held when the mean
+yaw-rate command is smaller than ``yaw_min_deg_s`` (5 deg/s) in size (the heading changes less
+over the window than in the slowest turn, whose every step is at least that; the mean is what
+the paper's rapid / gradual split reads).  A held action is always ``-`` to the paper; an
+action that is neither (a speed that changes back and forth, a yaw rate that wavers around a
+turn) stays ``-``.  :func:`window_classes` gives a
 window's classes: the paper's when it has one, else the held ones.
 """
 
@@ -79,14 +81,14 @@ def classify_yaw(w_deg: np.ndarray, cfg: ClassConfig = ClassConfig()) -> str:
 
 
 def velocity_held(v: np.ndarray, cfg: ClassConfig = ClassConfig()) -> bool:
-    """Whether velocity commands ``v`` (window,) in m/s stay within ``velocity_min_change`` of the first."""
+    """Whether velocity commands ``v`` (window,) in m/s end within ``velocity_min_change`` of the first."""
     v = np.asarray(v, np.float64)
-    return bool(np.all(np.abs(v - v[0]) < cfg.velocity_min_change))
+    return bool(abs(v[-1] - v[0]) < cfg.velocity_min_change)
 
 
 def heading_held(w_deg: np.ndarray, cfg: ClassConfig = ClassConfig()) -> bool:
-    """Whether yaw-rate commands ``w_deg`` (window,) in deg/s stay below ``yaw_min_deg_s`` in size."""
-    return bool(np.all(np.abs(np.asarray(w_deg, np.float64)) < cfg.yaw_min_deg_s))
+    """Whether the mean of yaw-rate commands ``w_deg`` (window,) in deg/s is below ``yaw_min_deg_s`` in size."""
+    return bool(abs(np.mean(np.asarray(w_deg, np.float64))) < cfg.yaw_min_deg_s)
 
 
 def paper_classes(actions: np.ndarray, cfg: ClassConfig = ClassConfig()) -> dict:

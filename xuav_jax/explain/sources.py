@@ -5,15 +5,12 @@ the trust suite share this).
 says why it cannot be used as it is (missing, or flown by other weights); an explicit recording
 that does not match is an error (its flights cannot be reproduced here).  :func:`recording_for`
 flies the default recording again when it cannot be used (the same seed, hence the same
-flights); :func:`episodes_for` flies only the episodes an explanation needs when the recording
-mean it is measured against is on record (:func:`recorded_mean`).  Nothing here prints: a
-``notify`` callable hears why a flight is needed before it starts.  :func:`parse_reference`
-reads an attribution reference.
+flights).  Nothing here prints: a ``notify`` callable hears why a flight is needed before it
+starts.  :func:`parse_reference` reads an attribution reference.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Callable
 
@@ -26,21 +23,17 @@ from xuav_jax.flight import recording as recordings
 from xuav_jax.flight.policy import default_policy, digest
 from xuav_jax.flight.recording import RecordingError, check_layout, recording_mean
 from xuav_jax.flight.recording import layout as recorded_layout
-from xuav_jax.flight.table import evaluate, fly_episodes
+from xuav_jax.flight.table import evaluate
 from xuav_jax.sim.env import EnvConfig
 from xuav_jax.sim.features import DEFAULT_LAYOUT, FeatureLayout
 
 DEFAULT_FOLDER = Path("runs") / "eval"
 """default recordings: ``runs/eval/<scene>/episodes.npz`` (what ``python -m xuav_jax.eval`` writes)"""
-TABLE_RECORD = Path("results") / "table.json"
-"""the Table I record (``python -m xuav_jax.release table``): each row's recording mean, by the
-weights that flew it; relative to where the command runs (the repository root)"""
 
 
 def parse_reference(text: str, rec: dict | None, layout: FeatureLayout = DEFAULT_LAYOUT) -> np.ndarray:
-    """A reference: a name of :data:`REFERENCES` (of ``rec``: its ``observation_mean`` when it
-    carries one, else the mean of its flights; without a recording the mean is zeros) or
-    ``layout.num_features`` comma-separated numbers (29 for 5 x 5) -> (F,)."""
+    """A reference: a name of :data:`REFERENCES` (of ``rec``; without a recording its mean is
+    zeros) or ``layout.num_features`` comma-separated numbers (29 for 5 x 5) -> (F,)."""
     value = text
     if text not in REFERENCES:
         try:
@@ -49,20 +42,10 @@ def parse_reference(text: str, rec: dict | None, layout: FeatureLayout = DEFAULT
             raise UsageError(f"--reference must be {' or '.join(REFERENCES)} or {layout.num_features} comma-separated "
                              f"numbers, got {text!r}") from None
     try:
-        if rec is None:
-            mean = np.zeros(layout.num_features)
-        elif "observation_mean" in rec:
-            mean = np.asarray(rec["observation_mean"], np.float64)
-        else:
-            mean = recording_mean(rec["obs"], rec["length"])
+        mean = recording_mean(rec["obs"], rec["length"]) if rec is not None else np.zeros(layout.num_features)
         return reference_vector(value, mean, layout)
     except ValueError as e:
         raise UsageError(f"--reference: {e}") from None
-
-
-def needs_mean(method_uses_reference: bool, reference: str) -> bool:
-    """Whether an explanation's reference is read from the whole recording (``mean``, ``vacant``)."""
-    return method_uses_reference and reference in REFERENCES
 
 
 def _read(path: Path) -> dict:
@@ -154,62 +137,3 @@ def recording_for(config: EnvConfig, recording: str | None = None, checkpoint: s
     flown = _policy_to_fly(why, checkpoint, chosen)
     evaluate(config, episodes, seed, "sac", flown, path.parent, quiet=True, plot=False)
     return read(path), path, flown or str(default_policy())
-
-
-def recorded_mean(config: EnvConfig, checkpoint: str, episodes: int, seed: int, record: Path | None = None) -> list | None:
-    """The recording mean (F,) of the ``episodes``-episode evaluation of ``seed`` by the weights in
-    ``checkpoint`` on ``config``'s committed scene, as the Table I record holds it (a row of the
-    same scene, seed, episode count and weights, flown with the default env settings), or None.
-    ``record``: the record to read (default :data:`TABLE_RECORD`)."""
-    record = Path(record if record is not None else TABLE_RECORD)
-    if config != EnvConfig(scene=config.scene) or not record.is_file():
-        return None
-    try:
-        rows = json.loads(record.read_text()).get("rows", [])
-    except (OSError, ValueError, AttributeError):
-        return None
-    sha = digest(checkpoint) if Path(checkpoint).is_file() else None
-    for row in rows if isinstance(rows, list) else []:
-        if (isinstance(row, dict) and row.get("policy") == "sac" and row.get("scene") == config.scene
-                and row.get("scene_seed") is None and row.get("seed") == seed and row.get("episodes") == episodes
-                and row.get("checkpoint_sha256") == sha and not row.get("env_overrides")
-                and len(row.get("observation_mean") or ()) == config.camera.layout.num_features):
-            return row["observation_mean"]
-    return None
-
-
-def episodes_for(config: EnvConfig, which: list[int], recording: str | None = None, checkpoint: str | None = None,
-                 episodes: int = 100, seed: int = 0, mean_needed: bool = True,
-                 notify: Callable[[str], None] | None = None, env: Callable[[], object] | None = None
-                 ) -> tuple[dict, Path, str, list[int]]:
-    """``(recording, its path, the policy file, the recording's index of each of ``which``)`` for
-    explaining episodes ``which`` of ``config``'s scene.
-
-    A usable recording (:func:`find`) is read as it is.  Otherwise only the episodes ``which`` of
-    the default evaluation (``episodes`` episodes, ``seed``) are flown (:func:`fly_episodes`: the
-    same flights as in the whole evaluation) when the explanation needs no recording mean
-    (``mean_needed`` false) or the mean is on record (:func:`recorded_mean`; it then travels as
-    the recording's ``observation_mean``); else the whole evaluation is flown again
-    (:func:`recording_for`).  ``notify`` hears why before a flight; ``env()`` gives the env of
-    ``config`` to fly alone in (default: a new one).  ``UsageError`` for an episode the
-    evaluation does not have.
-    """
-    rec, path, chosen, why = find(config.scene, recording, checkpoint, config.camera.layout)
-    if not why:
-        return rec, path, chosen, list(which)
-    flown = _policy_to_fly(why, checkpoint, chosen) or str(default_policy())
-    outside = [k for k in which if not 0 <= k < episodes]
-    if outside:
-        raise UsageError(f"episode {outside[0]} is not in the evaluation of {episodes} episodes (episodes 0..{episodes - 1})")
-    mean = recorded_mean(config, flown, episodes, seed) if mean_needed else None
-    if mean_needed and mean is None:
-        rec, path, chosen = recording_for(config, recording, checkpoint, episodes, seed, notify)
-        return rec, path, chosen, list(which)
-    if notify is not None:
-        eps = ", ".join(map(str, which))
-        notify(f"{_reason(why, path, config.camera.layout, chosen)}: flying episode{'s' if len(which) > 1 else ''} {eps} "
-               f"of the evaluation ({episodes} episodes, seed {seed}) alone ...")
-    rec = fly_episodes(config, list(which), episodes, seed, flown, env() if env is not None else None)
-    if mean is not None:
-        rec["observation_mean"] = np.asarray(mean, np.float64)
-    return rec, path, flown, list(range(len(which)))

@@ -6,7 +6,6 @@ goals, flights and table, and "episode 2" means the same flight everywhere.  It 
 ``out_dir``: ``table.json`` (counts, success rate, settings, timing), ``topview.png``
 (obstacle footprints, start, goals and every trajectory by outcome: Fig. 4) and
 ``episodes.npz`` (:mod:`xuav_jax.flight.recording`, what explanations and reports read).
-:func:`fly_episodes` flies some of those episodes alone, the same flights bit for bit.
 """
 
 from __future__ import annotations
@@ -72,9 +71,6 @@ def evaluate(config: EnvConfig, episodes: int, seed: int, policy: str, checkpoin
     row = {
         "label": row_label(config, policy), "scene": config.scene, "scene_seed": config.scene_seed, "episodes": episodes,
         "seed": seed, "counts": counts, "success_rate": counts["success"] / episodes, "seconds": round(seconds, 2), **desc,
-        # the recording's feature mean: the reference "mean" of its explanations, so an explanation
-        # of one of these flights can fly only that one (xuav_jax.explain.sources)
-        "observation_mean": [float(v) for v in recording.recording_mean(rec["obs"].astype("float32"), rec["length"])],
     }
     changed = {k: v for k, v in dataclasses.asdict(config).items()
                if k not in ("scene", "scene_seed") and v != dataclasses.asdict(EnvConfig())[k]}
@@ -119,55 +115,6 @@ def _run_in_batches(env, policy_fn, episodes: int, seed: int, devices, bar) -> d
 def _episodes_with_keys(env, policy_fn, keys, devices, progress) -> dict:
     """:func:`run_episodes` with these reset keys (one per episode)."""
     return run_episodes(env, policy_fn, keys.shape[0], keys=keys, record=True, progress=progress, devices=devices)
-
-
-def episode_keys(seed: int, episodes: int):
-    """The reset keys (episodes, 2) of an evaluation of ``episodes`` episodes with ``seed``: episode
-    ``k`` flies from the ``k``-th."""
-    import jax
-
-    return jax.random.split(jax.random.PRNGKey(seed), episodes)
-
-
-def at_positions(policy_fn, which: list[int], episodes: int):
-    """``policy_fn`` for a batch of episodes ``which`` (n, F) -> (n, A) that computes each one's action
-    as row ``which[i]`` of an ``episodes``-row batch (the other rows zero), so every action has the
-    bits it has in the whole evaluation: a matrix product's rounding depends on the batch's shape
-    and the row's place in it, never on the other rows' values."""
-    import jax.numpy as jnp
-
-    rows = jnp.asarray(which, jnp.int32)
-
-    def act(obs):
-        full = jnp.zeros((episodes,) + obs.shape[1:], obs.dtype).at[rows].set(obs)
-        return policy_fn(full)[rows]
-
-    return act
-
-
-def fly_episodes(config: EnvConfig, which: list[int], episodes: int, seed: int, checkpoint: str | None = None,
-                 env=None) -> dict:
-    """Episodes ``which`` of the ``episodes``-episode evaluation of ``seed`` (:func:`evaluate` on one
-    device, SAC policy ``checkpoint``), flown alone: the recording arrays of :func:`run_episodes`
-    (``record``) with ``len(which)`` episodes, each the same flight, bit for bit, as in the whole
-    evaluation (tests/test_explain_flights.py): the env steps only these, the policy sees each at
-    its place in the evaluation's batch (:func:`at_positions`).  Plus the provenance
-    :func:`evaluate` records and ``episodes`` (the evaluation's index of each)."""
-    import jax
-    import numpy as np
-
-    if episodes > MAX_EPISODES_PER_BATCH:
-        raise ValueError(f"an evaluation of more than {MAX_EPISODES_PER_BATCH} episodes flies in batches; "
-                         "fly it whole (evaluate)")
-    policy_fn, desc = policies.load("sac", checkpoint, config.camera.layout)
-    env = env or make_env(config)
-    keys = episode_keys(seed, episodes)[np.asarray(which, int)]
-    rec = _episodes_with_keys(env, jax.jit(at_positions(policy_fn, list(which), episodes)), keys, 1, None)
-    rec.update(scene=config.scene, scene_seed=-1 if config.scene_seed is None else config.scene_seed, seed=seed,
-               policy="sac", checkpoint=desc["checkpoint"], checkpoint_sha256=desc["checkpoint_sha256"],
-               grid_rows=config.camera.grid_rows, grid_cols=config.camera.grid_cols,
-               outcome_names=np.array(OUTCOMES), episodes=np.asarray(which, int))
-    return rec
 
 
 def plot_topview(model, rec: dict, path: Path, title: str) -> None:
