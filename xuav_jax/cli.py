@@ -16,9 +16,10 @@ import typing
 from pathlib import Path
 from typing import Callable, NamedTuple, Sequence
 
-from xuav_jax import tree
+from xuav_jax import files, tree
 from xuav_jax.errors import UsageError, UserError  # noqa: F401  (UsageError: the commands raise it from here)
-from xuav_jax.files import remove_stale_temps, writable_folder  # noqa: F401  (the commands call them from here)
+from xuav_jax.files import portable_command, remove_stale_temps, writable_folder  # noqa: F401  (the commands call the last two from here)
+from xuav_jax.signals import Stopper
 
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed
 MAX_EPISODES = 20_000
@@ -74,6 +75,36 @@ def int_list(text: str) -> list[int]:
     return values
 
 
+def seed_list(text: str) -> list[int]:
+    """argparse type of every list of seeds (``--seeds 0-7`` or ``0,3,5``): distinct seeds in ``[0, 2**32)``."""
+    try:
+        if "-" in text.strip("-") and "," not in text:
+            lo, hi = (int(x) for x in text.split("-"))
+            values = list(range(lo, hi + 1)) if 0 <= lo <= hi <= MAX_SEED and hi - lo < 4096 else []
+        else:
+            values = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        values = []
+    if not values or min(values) < 0 or max(values) > MAX_SEED or len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"--seeds must be distinct integers in [0, 2**32), e.g. 0-7 or 0,3,5; got {text!r}")
+    return values
+
+
+def width_height(option: str, lo: int, hi: int, even: bool = False):
+    """argparse type of an image size ``WIDTHxHEIGHT`` (``1280x720``): each in ``[lo, hi]``, even
+    numbers where ``even``; ``option`` names the flag in the error."""
+    def parse(text: str) -> tuple[int, int]:
+        try:
+            w, h = (int(v) for v in text.lower().split("x"))
+        except ValueError:
+            w = h = 0
+        if not (lo <= w <= hi and lo <= h <= hi) or (even and (w % 2 or h % 2)):
+            bounds = f"even numbers {lo}..{hi}" if even else f"{lo}..{hi} pixels each"
+            raise argparse.ArgumentTypeError(f"{option} must be WIDTHxHEIGHT, {bounds}, got {text!r}")
+        return w, h
+    return parse
+
+
 def seed_type(what: str = "a seed"):
     """argparse type of every seed on every command (goal, layout, training): ``0 <= seed < 2**32``."""
     return integer(0, MAX_SEED, what)
@@ -97,6 +128,8 @@ def writable_file(path, what: str | None = None) -> Path:
     name = what or str(path)
     if path.is_dir():
         raise UsageError(f"cannot write {name}: it is a folder")
+    files.check_name(path, name)
+    files.check_replaceable(path, name)
     try:
         writable_folder(path.parent, name)
     except UsageError as e:
@@ -106,24 +139,22 @@ def writable_file(path, what: str | None = None) -> Path:
     return path
 
 
-def add_attribution_arguments(parser: argparse.ArgumentParser, method_default: str | None = "default",
+def add_attribution_arguments(parser: argparse.ArgumentParser, attribution, method_default: str | None = "default",
                               method_note: str = "", reference_note: str = "") -> None:
-    """``--method`` (an attribution method of :data:`xuav_jax.explain.attribution.METHODS`) and
-    ``--reference`` (what its contributions are measured against), the same on every command
-    that explains (explain, report, deploy).  ``method_default``: ``"default"`` for the package's
-    default method, or what the command passes on (None: it picks by mode, ``method_note`` says how)."""
-    # imported here, not at the top: every command imports this module, and only the explaining
-    # ones need the attribution registry (it imports JAX, about 1 s of a bare --help)
-    from xuav_jax.explain.attribution import DEFAULT_METHOD, DEFAULT_REFERENCE, METHODS, REFERENCES
-
-    default = DEFAULT_METHOD if method_default == "default" else method_default
+    """``--method`` (an attribution method of ``attribution.METHODS``) and ``--reference`` (what
+    its contributions are measured against), the same on every command that explains (explain,
+    report, deploy).  ``attribution``: the module :mod:`xuav_jax.explain.attribution`, passed
+    by the command (this floor imports no room above it).  ``method_default``: ``"default"`` for
+    the package's default method, or what the command passes on (None: it picks by mode,
+    ``method_note`` says how)."""
+    default = attribution.DEFAULT_METHOD if method_default == "default" else method_default
     note = method_note or "; gradient is the paper's"
-    parser.add_argument("--method", default=default, choices=tuple(METHODS),
-                        help=f"attribution method (default {DEFAULT_METHOD}{note})")
-    parser.add_argument("--reference", default=DEFAULT_REFERENCE,
-                        help=f"what contributions are measured against: {' or '.join(REFERENCES)} (of the recording), "
-                             f"or one comma-separated value per feature, 29 for the 5x5 grid (default {DEFAULT_REFERENCE}"
-                             f"{reference_note})")
+    parser.add_argument("--method", default=default, choices=tuple(attribution.METHODS),
+                        help=f"attribution method (default {attribution.DEFAULT_METHOD}{note})")
+    parser.add_argument("--reference", default=attribution.DEFAULT_REFERENCE,
+                        help=f"what contributions are measured against: {' or '.join(attribution.REFERENCES)} (of the "
+                             f"recording), or one comma-separated value per feature, 29 for the 5x5 grid (default "
+                             f"{attribution.DEFAULT_REFERENCE}{reference_note})")
 
 
 class ConfigScope(NamedTuple):
@@ -219,8 +250,6 @@ def configured(args, base):
 def command(module: str, args) -> str:
     """The command that ran, as a result records it: ``python -m <module> ...`` with the parsed
     ``args``' arguments, every absolute path in its portable form (:func:`xuav_jax.files.portable_command`)."""
-    from xuav_jax.files import portable_command
-
     return portable_command(module, getattr(args, "command_line", sys.argv[1:]))
 
 
@@ -233,11 +262,36 @@ def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentPars
     except SystemExit as e:  # --help (0) or OneLineParser.error (2), already printed
         return int(e.code or 0)
     args.command_line = argv
-    from xuav_jax.signals import Stopper
-
     try:
-        with Stopper():  # SIGINT/SIGTERM: one line, exit 130/143, at once (xuav_jax.signals)
+        with Stopper():  # SIGINT/SIGTERM/SIGHUP/SIGQUIT: one line, exit 128 + signal, at once (xuav_jax.signals)
+            check_backend()
             return run(args)
     except UserError as e:
         print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
+    except RuntimeError as e:  # JAX's refusal of a backend it cannot start (JAX_PLATFORMS, a lost device)
+        if "Unable to initialize backend" not in str(e):
+            raise
+        print(f"error: {_backend_line(str(e))}", file=sys.stderr)
+        return 2
+
+
+def _backend_line(message: str) -> str:
+    first = " ".join(message.split("(set JAX_PLATFORMS")[0].split())
+    return (f"JAX cannot start the backend {os.environ.get('JAX_PLATFORMS') or ''!r}: {first[:300]}; "
+            "unset JAX_PLATFORMS or name an installed backend (cpu)")
+
+
+def check_backend() -> None:
+    """``UsageError`` when ``JAX_PLATFORMS`` names a backend JAX cannot start here.  Skipped for a
+    run of several processes (JAX must not start a backend before ``jax.distributed.initialize``)."""
+    if not os.environ.get("JAX_PLATFORMS") or os.environ.get("JAX_COORDINATOR_ADDRESS") or "--coordinator-address" in " ".join(sys.argv):
+        return
+    import jax
+
+    try:
+        jax.devices()
+    except RuntimeError as e:
+        raise UsageError(_backend_line(str(e))) from None
+    except AssertionError:  # JAX's own assertion when no backend of the list could start (a 'cuda' without its plugin)
+        raise UsageError(_backend_line("no backend of the list could start")) from None

@@ -12,17 +12,20 @@ code ``tree.replace(config, "env.reward.alpha1", 40)``; on any command line that
 or trains, ``--set env.reward.alpha1=40`` or ``--env.reward.alpha1 40`` (``--alpha1 40`` where
 the last name is unique in the tree; :func:`xuav_jax.cli.add_config_arguments`).  Presets are values of the
 tree (Playground's ``default_config()`` plus overrides): ``cpu`` for this project's 2-core
-machines, ``gpu`` for one H100.  :func:`validate` checks every value once.
+machines, ``gpu`` for one H100.  :func:`xuav_jax.tree.validate` checks every value once.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import jax
+
 from xuav_jax import tree
 from xuav_jax.sac.config import SACConfig, TrainConfig
 from xuav_jax.scenes.splits import VALIDATION_LAYOUTS
 from xuav_jax.sim.env import EnvConfig
+from xuav_jax.sim.reward import RewardConfig
 from xuav_jax.sim.starts import StartConfig
 from xuav_jax.tree import ConfigError
 
@@ -48,7 +51,7 @@ class Config:
 
 
 _RECIPE = Config(
-    env=EnvConfig(layouts=9, starts=StartConfig(near_goal_start_prob=0.2)),
+    env=EnvConfig(layouts=9, starts=StartConfig(near_goal_start_prob=0.2), reward=RewardConfig(delta=0.997)),
     train=TrainConfig(
         total_env_steps=720_000,
         time_budget_s=1500.0,
@@ -59,13 +62,16 @@ _RECIPE = Config(
         select_scene_seeds=VALIDATION_LAYOUTS,
         eval_during_episodes=300,
     ),
-    sac=SACConfig(critic_layer_norm=False),
+    sac=SACConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), critic_layer_norm=False),
 )
-"""The training recipe: 16 envs, 2 SAC updates of batch 256 per iteration, critics without
-LayerNorm, nine suburban layouts, a fifth of the episodes started at rest near the goal,
-720k env steps (about 11 minutes on 2 CPU cores; the budget was 1.2M until 2026-12-18); every 120k steps the deterministic policy flies 300 episodes spread over
-suburban validation layouts 4-6 (tiled, each episode in a random one) and the best one ships (docs/results.md: how each choice was
-measured)."""
+"""The training recipe: 16 envs, 2 SAC updates of batch 256 per iteration through 128-wide
+actor and critics (without LayerNorm), eq. (3)'s delta = 0.997 (a hover step costs
+alpha_1 * 0.003 * d / d_0: with delta = 1 hovering is free, and the policy hovered in front of
+tall buildings), nine suburban layouts, a fifth of the episodes started at rest near the goal,
+720k env steps; every 120k steps the deterministic policy flies 300 episodes spread over
+suburban validation layouts 4-6 (tiled, each episode in a random one) and the best one ships.
+The widths and delta were chosen on 2,000 episodes of suburban and urban validation layouts
+4-8 (``experiments/results/recipe_validation.json``; docs/recipe.md)."""
 
 _GPU = tree.replace(_RECIPE, {
     "train.num_envs": 1024,
@@ -91,7 +97,7 @@ _WIND = {
     "env.depth_noise.range_noise": 0.0033,
     "env.depth_noise.dropout": 0.02,
 }
-"""Training for wind (issue 25): half the episodes in calm air with a noiseless camera, the other
+"""Training for wind: half the episodes in calm air with a noiseless camera, the other
 half in a mean wind drawn from 0-8 m/s towards a random direction with gusts of 1.2 m/s (the
 robustness sweep's gusts at 6 m/s) and ZED 2-like depth noise; the validation flights that pick
 the policy fly the same mixture.  Fixed before any of its numbers were seen."""
@@ -111,8 +117,6 @@ PRESETS: dict[str, Config] = {
 
 def default_preset_name() -> str:
     """``cpu`` on the CPU backend, else ``gpu``."""
-    import jax
-
     return "cpu" if jax.default_backend() == "cpu" else "gpu"
 
 
@@ -123,17 +127,6 @@ def preset(name: str) -> Config:
     return PRESETS[name]
 
 
-def validate(config: Config) -> Config:
-    """``config`` if every value can make a run, else ``ConfigError`` naming the first that cannot."""
-    tree.validate(config)
-    return config
-
-
 def from_dict(data: dict) -> Config:
     """The config a run folder or policy card recorded (``tree.to_dict``)."""
     return tree.from_dict(Config, data)
-
-
-def to_dict(config: Config) -> dict:
-    """JSON-ready nested dict."""
-    return tree.to_dict(config)

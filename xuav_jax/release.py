@@ -65,7 +65,9 @@ _SHIP_HINT = "ship a finished run (python -m xuav_jax.train)"
 def _finished_run(run: Path) -> tuple[dict, dict]:
     """``(result, policy card)`` of the finished training run in ``run``: a readable ``result.json``
     with what the card records, and a policy of this version that loads, matches its card and the
-    env's sizes, has finite weights and gives finite actions; else a ``UsageError`` naming the file."""
+    env's sizes, passes the load check every policy load makes (finite, bounded weights:
+    :func:`xuav_jax.sac.checkpoint.check_policy_params`) and gives finite actions; else a
+    ``UsageError`` naming the file."""
     import math
 
     import numpy as np
@@ -105,10 +107,7 @@ def _finished_run(run: Path) -> tuple[dict, dict]:
         raise cli.UsageError(f"{e}: {_SHIP_HINT}") from None
     import jax
 
-    leaves = [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(params)]
-    if not all(np.issubdtype(a.dtype, np.number) and np.isfinite(a).all() for a in leaves):
-        raise cli.UsageError(f"policy {run / 'policy.msgpack'} has non-finite weights: {_SHIP_HINT}")
-    try:
+    try:  # the load checked every number (finite, bounded); the layers must also chain
         action = numpy_forward(jax.device_get(params), np.zeros((1, features.DEFAULT_LAYOUT.num_features), np.float32))
         works = action.shape == (1, features.NUM_ACTIONS) and bool(np.isfinite(action).all())
     except (KeyError, TypeError, ValueError):
@@ -125,7 +124,7 @@ def _finished_run(run: Path) -> tuple[dict, dict]:
 def ship(run: Path, trained_by: str, commit: str | None = None, target: Path | None = None, preset: str = "cpu") -> dict:
     """Copy ``run``'s policy to the shipped policy (``target``, default the package's) with its card,
     once :func:`_finished_run` has checked it and the target is writable."""
-    from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
 
     result, card = _finished_run(run)
     target = Path(target or default_policy())
@@ -175,7 +174,7 @@ def build_parser() -> cli.OneLineParser:
     cli.add_config_arguments(t, cfg.Config(), own=TABLE_OWN)
     r = sub.add_parser("seeds", help="a recipe as a distribution: train seeds in one program, every Table I row for each")
     r.add_argument("--preset", default="cpu", help="the recipe: a preset of xuav_jax.config (cpu, gpu; default cpu)")
-    r.add_argument("--seeds", type=seeds_arg, default=list(range(8)), help="training seeds, e.g. 0-7 (default) or 0,3,5")
+    r.add_argument("--seeds", type=cli.seed_list, default=list(range(8)), help="training seeds, e.g. 0-7 (default) or 0,3,5")
     r.add_argument("--episodes", type=cli.episodes, default=100, help="episodes per Table I row (default 100)")
     r.add_argument("--rows", choices=("all", "committed"), default="all",
                    help="Table I rows to score: all eight (default) or the two committed scenes (a quick look)")
@@ -184,86 +183,61 @@ def build_parser() -> cli.OneLineParser:
     r.add_argument("--runs-dir", default="runs", help="folder holding the run folders (default: runs)")
     r.add_argument("--out", default=None, help="output stem (default results/seeds_<preset>_recipe)")
     cli.add_config_arguments(r, cfg.Config(), prefixes=(), own={"train.seed": "--seeds"}, presets=cfg.PRESETS)
+    u = sub.add_parser("runs", help="a recipe as the distribution users get: every Table I row for each finished make train --seed s run")
+    u.add_argument("runs", nargs="+", metavar="RUN", help="finished run folders of one recipe (python -m xuav_jax.train --seed s)")
+    u.add_argument("--episodes", type=cli.episodes, default=100, help="episodes per Table I row (default 100)")
+    u.add_argument("--out", default="results/make_train_seeds", help="output stem (default results/make_train_seeds)")
     e = sub.add_parser("export", help="the deterministic policy as an ONNX graph, for runtimes without Python or JAX")
     e.add_argument("--onnx", required=True, metavar="PATH", help="the .onnx file to write")
     e.add_argument("--policy", default=None, metavar="PATH", help="policy .msgpack with its card (default: the shipped one)")
     return p
 
 
-def seeds_arg(text: str) -> list[int]:
-    """argparse type of --seeds (0-7 or 0,3,5): the seeds, or one line naming the problem."""
-    import argparse
-
-    from xuav_jax.flight.seeds import parse_seeds
-
-    try:
-        return parse_seeds(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-
-
 def run_seeds(args) -> int:
-    """``release seeds``: every value checked, then :func:`xuav_jax.flight.seeds.run_seeds`."""
+    """``release seeds``: parse -> :class:`xuav_jax.sac.run.Run` (every check, the lock) -> :func:`xuav_jax.flight.seeds.run_seeds`."""
     from xuav_jax import config as cfg
     from xuav_jax import tree
     from xuav_jax.flight.seeds import markdown
     from xuav_jax.flight.seeds import run_seeds as train_and_score
-    from xuav_jax.sac.replay import check_replay_fits
+    from xuav_jax.sac.loop import Interrupted, NonFiniteError
+    from xuav_jax.sac.run import Run
+    from xuav_jax.signals import exit_status
 
     config = cli.configured(args, cfg.preset(args.preset))
     if not any(o.split("=")[0].strip() == "train.time_budget_s" for o in args.overrides):
         # the preset's wall-clock cap is sized for one seed; the seeds run the step budget
         config = tree.replace(config, "train.time_budget_s", 0.0)
-    name = args.name or f"seeds-{args.preset}"
-    if not name or name in (".", "..") or "/" in name or name.startswith("."):
-        raise cli.UsageError(f"--name {name!r} must be a plain folder name inside --runs-dir (no '/', not starting with '.')")
-    run_dir = Path(args.runs_dir) / name
+    run = Run(args.runs_dir, args.name or f"seeds-{args.preset}")
     out = Path(args.out or Path("results") / f"seeds_{args.preset}_recipe")
-    from xuav_jax.sim.features import NUM_ACTIONS
-
-    check_replay_fits(config.train.replay_capacity, len(args.seeds), config.env.camera.layout.num_features, NUM_ACTIONS)
-    cli.writable_folder(run_dir)
-    cli.writable_folder(out.parent)
-    resume = (run_dir / "checkpoint.msgpack").is_file()
-    if resume:
-        from xuav_jax.sac.checkpoint import read_checkpoint_meta
-
-        meta = read_checkpoint_meta(run_dir / "checkpoint.msgpack")
-        if meta.get("seeds") != args.seeds or _program(meta.get("config", {})) != _program(tree.to_dict(config)):
-            raise cli.UsageError(f"{run_dir} holds another run (seeds {meta.get('seeds')}, or another recipe); "
-                                 "choose another --name or delete it")
-        print(f"resuming {run_dir} at env step {meta['env_steps']:,}", flush=True)
+    cli.writable_file(out.with_suffix(".json"))
     command = cli.command("xuav_jax.release", args)
-
     rows = TABLE_ROWS if args.rows == "all" else tuple(r for r in TABLE_ROWS if r[1] is None)
-    from xuav_jax.sac.loop import Interrupted, NonFiniteError
-
     try:
-        result = train_and_score(config, args.preset, args.overrides, args.seeds, args.episodes, run_dir, out, command, resume,
+        result = train_and_score(config, args.preset, args.overrides, args.seeds, args.episodes, run, out, command,
                                  rows=rows, log=lambda line: print(line, flush=True))
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     except Interrupted as e:
         print(f"\n{e}; the same command resumes it (it ends with the policies of the uninterrupted run)", file=sys.stderr)
-        from xuav_jax.signals import exit_status
-
         return exit_status(e.signum)
     print(markdown(result))
     return 0
 
 
-def _program(config: dict) -> dict:
-    """A run's config without its wall-clock cap, which may change between a run and its resume."""
-    import json as _json
-
-    config = _json.loads(_json.dumps(config))
-    return {**config, "train": {k: v for k, v in config.get("train", {}).items() if k != "time_budget_s"}}
-
-
 def run(args) -> int:
     if args.command == "seeds":
         return run_seeds(args)
+    if args.command == "runs":
+        from xuav_jax.flight.run_seeds_table import score_runs
+        from xuav_jax.flight.seeds import markdown
+
+        out = Path(args.out)
+        cli.writable_folder(out.parent)
+        result = score_runs([Path(r) for r in args.runs], args.episodes, out, cli.command("xuav_jax.release", args),
+                            log=lambda line: print(line, flush=True))
+        print(markdown(result))
+        return 0
     if args.command == "export":
         from xuav_jax.interop.onnx_export import export
 
@@ -279,7 +253,7 @@ def run(args) -> int:
         return 0
     from xuav_jax.config import Config
     from xuav_jax.flight.table import format_table
-    from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
 
     env = cli.configured(args, Config()).env
     record = args.checkpoint is None and not args.overrides  # the card records the shipped policy's own table

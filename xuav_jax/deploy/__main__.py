@@ -12,9 +12,12 @@ Three modes:
 * ``--check``: flies the shipped policy and compares the features of rendered images with
   the env's exact camera at every ``--every``-th pose (:mod:`xuav_jax.deploy.check`);
   ``--out FILE.json`` keeps the measurement, with the command that made it.
-* ``--image FILE.npy --goal X,Y --odometry X,Y,YAW,SPEED,YAW_RATE``: one depth image (float
-  metres, ``--resolution``, ``--kind planar|ray``) -> the features, the command and the
-  explanation of that one frame.
+* ``--image FILE --goal X,Y --odometry X,Y,YAW,SPEED,YAW_RATE``: one depth image
+  (``--resolution``, ``--kind planar|ray``) -> the features, the command and the explanation of
+  that one frame.  FILE is a 16-bit PNG of millimetres with 0 = no data (read as nothing within
+  range), as ZED and RealSense tools save depth, or a ``.npy`` of float metres (inf = nothing
+  within range) or of uint16 millimetres.  Negative coordinates may follow the flag
+  (``--goal -118,-20``).
 
 Odometry is in the env's frame: metres, heading and yaw rate counter-clockwise (radians,
 rad/s), planar speed in m/s.  The policy's card must record this env's camera and goal
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -32,22 +36,24 @@ from pathlib import Path
 from xuav_jax import cli
 from xuav_jax.files import portable
 from xuav_jax.cli import OneLineParser, UsageError
+from xuav_jax.explain import attribution
 from xuav_jax.explain.attribution import DEFAULT_METHOD
+from xuav_jax.scenes.layout import WORKSPACE_HALF
+from xuav_jax.sim.features import OMEGA_MAX, V_MAX
 
 OWN = {"env.scene": "the recording (--replay) or --scenes (--check)", "env.scene_seed": "the recording (--replay)"}
 
 
-def _resolution(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        w = h = 0
-    if w < 5 or h < 5 or w > 16384 or h > 16384:
-        raise argparse.ArgumentTypeError(f"--resolution must be WIDTHxHEIGHT, 5..16384 pixels each, got {text!r}")
-    return w, h
+POSITION_BOUND = 2 * WORKSPACE_HALF
+"""|x|, |y| of a position or goal in metres: twice the scenes' half-width (150 m), beyond which no scene reaches"""
+ODOMETRY_BOUNDS = ((-POSITION_BOUND, POSITION_BOUND), (-POSITION_BOUND, POSITION_BOUND), (-100.0, 100.0),
+                   (0.0, 2 * V_MAX), (-2 * OMEGA_MAX, 2 * OMEGA_MAX))
+"""x, y (m), heading (rad), planar speed (m/s: twice the vehicle's 8), yaw rate (rad/s: twice its 80 deg/s)"""
+RATE_BOUNDS = (0.5, 1000.0)
+"""--rate in Hz: a frame at least every 2 s, at most 1000 a second"""
 
 
-def _numbers(count: int, what: str):
+def _numbers(count: int, what: str, bounds=None):
     def parse(text: str) -> list[float]:
         import math
 
@@ -57,8 +63,18 @@ def _numbers(count: int, what: str):
             values = []
         if len(values) != count or not all(math.isfinite(v) for v in values):
             raise argparse.ArgumentTypeError(f"{what} must be {count} comma-separated finite numbers, got {text!r}")
+        for i, (v, (lo, hi)) in enumerate(zip(values, bounds or ())):
+            if not lo <= v <= hi:
+                raise argparse.ArgumentTypeError(f"{what}: value {i + 1} ({v:g}) must be in [{lo:g}, {hi:g}]")
         return values
     return parse
+
+
+def _rate(text: str) -> float:
+    v = cli.number(0.0, "--rate", inclusive=False)(text)
+    if not RATE_BOUNDS[0] <= v <= RATE_BOUNDS[1]:
+        raise argparse.ArgumentTypeError(f"--rate must be in [{RATE_BOUNDS[0]:g}, {RATE_BOUNDS[1]:g}] Hz, got {text!r}")
+    return v
 
 
 def build_parser() -> OneLineParser:
@@ -68,28 +84,32 @@ def build_parser() -> OneLineParser:
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--replay", metavar="REC", help="an episodes.npz of python -m xuav_jax.eval to replay as camera frames")
     mode.add_argument("--check", action="store_true", help="measure rendered-image features against the env's exact camera")
-    mode.add_argument("--image", metavar="FILE.npy", help="one depth image (float metres) to fly on")
+    mode.add_argument("--image", metavar="FILE", help="one depth image to fly on: a 16-bit PNG of millimetres "
+                      "(0 = no data: nothing within range, as ZED and RealSense save depth), or a .npy of float metres "
+                      "(inf = nothing within range) or uint16 millimetres")
     p.add_argument("--out", default=None, help="write the figures (--replay, --check) to this JSON file")
-    p.add_argument("--resolution", type=_resolution, default=(1280, 720), metavar="WxH",
+    p.add_argument("--resolution", type=cli.width_height("--resolution", 5, 16384), default=(1280, 720), metavar="WxH",
                    help="the depth camera's image size (default 1280x720, spanning the env camera's field of view)")
     p.add_argument("--intrinsics", type=_numbers(4, "--intrinsics"), default=None, metavar="FX,FY,CX,CY",
                    help="pinhole intrinsics in pixels (default: a centred camera spanning the env's field of view)")
     p.add_argument("--kind", choices=("planar", "ray"), default="planar",
                    help="--image holds planar (z-buffer, as ZED and MuJoCo give) or ray depth")
-    p.add_argument("--goal", type=_numbers(2, "--goal"), default=None, metavar="X,Y", help="--image: the goal (m)")
-    p.add_argument("--odometry", type=_numbers(5, "--odometry"), default=None, metavar="X,Y,YAW,SPEED,YAW_RATE",
-                   help="--image: position (m), heading (rad, ccw), planar speed (m/s), yaw rate (rad/s, ccw)")
+    p.add_argument("--goal", type=_numbers(2, "--goal", ODOMETRY_BOUNDS[:2]), default=None, metavar="X,Y",
+                   help=f"--image: the goal (m, each within +-{POSITION_BOUND:g})")
+    p.add_argument("--odometry", type=_numbers(5, "--odometry", ODOMETRY_BOUNDS), default=None, metavar="X,Y,YAW,SPEED,YAW_RATE",
+                   help=f"--image: position (m, within +-{POSITION_BOUND:g}), heading (rad, ccw, within +-100), planar speed "
+                        f"(m/s, 0..{2 * V_MAX:g}), yaw rate (rad/s, ccw, within +-{2 * OMEGA_MAX:.2f})")
     p.add_argument("--episodes", type=cli.int_list, default=None,
                    help="--replay: episode indices (default 0); --check: how many episodes per scene (default 4)")
     p.add_argument("--frames", type=cli.integer(1, None, "--frames"), default=None,
                    help="--replay: at most this many frames of each episode (default: all)")
     p.add_argument("--every", type=cli.integer(1, None, "--every"), default=5, help="--check: every N-th pose (default 5)")
     p.add_argument("--scenes", default="suburban,urban", help="--check: comma-separated scenes (default suburban,urban)")
-    p.add_argument("--rate", type=cli.number(0.0, "--rate", inclusive=False), default=10.0,
-                   help="--replay: camera rate in Hz (default 10, the paper's)")
+    p.add_argument("--rate", type=_rate, default=10.0,
+                   help=f"--replay: camera rate in Hz, {RATE_BOUNDS[0]:g}..{RATE_BOUNDS[1]:g} (default 10, the paper's)")
     p.add_argument("--fast", action="store_true", help="--replay: feed frames as fast as possible, not at --rate")
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the recording's, else the shipped one)")
-    cli.add_attribution_arguments(p, None, method_note="; --image: gradient, the paper's, which needs no reference",
+    cli.add_attribution_arguments(p, attribution, None, method_note="; --image: gradient, the paper's, which needs no reference",
                                   reference_note="; --image: vacant or the values")
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="frames per explained window (default 5 = 0.5 s at 10 Hz)")
@@ -111,8 +131,28 @@ def _env_config(args, **fields):
     return cli.configured(args, Config(env=EnvConfig(**fields))).env
 
 
+COORDINATE_FLAGS = ("--goal", "--odometry", "--intrinsics")
+"""flags whose value is comma-separated numbers, which may start with a minus sign"""
+_NUMBERS = re.compile(r"^-[0-9.]+([eE][-+]?[0-9]+)?(,[-+]?[0-9.]+([eE][-+]?[0-9]+)?)*$")
+
+
+def joined_numbers(argv: list[str]) -> list[str]:
+    """``argv`` with ``--goal -118,-20`` written ``--goal=-118,-20`` (argparse takes a value
+    that starts with a minus and holds a comma for a flag) for :data:`COORDINATE_FLAGS`."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in COORDINATE_FLAGS and i + 1 < len(argv) and _NUMBERS.match(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    return cli.main(_run, build_parser(), argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return cli.main(_run, build_parser(), joined_numbers(argv))
 
 
 def _run(args) -> int:
@@ -323,7 +363,7 @@ def _spread(xs) -> dict:
 def _image(args) -> int:
     import numpy as np
 
-    from xuav_jax.deploy import DepthGrid, DepthImageError
+    from xuav_jax.deploy import DepthGrid, read_depth_image
     from xuav_jax.deploy.pilot import Pilot
     from xuav_jax.explain.attribution import get_method
     from xuav_jax.sim import features
@@ -339,18 +379,9 @@ def _image(args) -> int:
                              f"{config.camera.layout.num_features} values, or vacant "
                              f"(all zero), for --method {method.name}")
         reference = _reference(args.reference, None, config.camera.layout)
-    path = Path(args.image)
-    if not path.is_file():
-        raise DepthImageError(f"depth image {path} does not exist")
-    try:
-        image = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:
-        raise DepthImageError(f"depth image {path} is not a .npy array ({type(e).__name__})") from None
-    if not isinstance(image, np.ndarray):  # an .npz archive
-        image.close()
-        raise DepthImageError(f"depth image {path} is not a .npy array (an .npz archive: save one array with np.save)")
+    image = read_depth_image(args.image)
     grid = DepthGrid(_intrinsics(args, config.camera), config.camera, args.kind)
-    grid.validate(image)  # before the policy loads and compiles
+    image = grid.validate(image)  # before the policy loads and compiles
     policy_fn, _ = _policy(args, config)
     pilot = Pilot(policy_fn, grid, reference, method.name, 1, config.goal_distance)
     x, y, yaw, speed, yaw_rate = args.odometry

@@ -56,7 +56,7 @@ def check_layout(rec: dict, want: features.FeatureLayout, path) -> None:
 
 def write(path, rec: dict, **meta) -> None:
     """Write the arrays of :func:`xuav_jax.sim.rollout.run_episodes` (``record=True``) plus ``meta`` atomically."""
-    from xuav_jax.sac.checkpoint import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
     from xuav_jax.sim.env import OUTCOMES
 
     buf = io.BytesIO()
@@ -86,6 +86,8 @@ def read(path) -> dict:
     if missing:
         raise RecordingError(f"recording {path} has no {', '.join(missing)}; re-run python -m xuav_jax.eval")
     obs, n = rec["obs"], rec["outcome"].shape[0] if rec["outcome"].ndim == 1 else -1
+    if n == 0 or obs.size == 0:
+        raise RecordingError(f"recording {path} holds no episodes (no flight was recorded); re-run python -m xuav_jax.eval")
     try:
         grid = layout(rec)
     except (TypeError, ValueError):

@@ -31,16 +31,6 @@ OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
 """the env fields this command's own options (or its recording) set"""
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        w = h = 0
-    if not (16 <= w <= 4096 and 16 <= h <= 4096) or w % 2 or h % 2:
-        raise argparse.ArgumentTypeError(f"--video-size must be WIDTHxHEIGHT, even numbers 16..4096, got {text!r}")
-    return w, h
-
-
 def build_parser() -> argparse.ArgumentParser:
     from xuav_jax.config import Config
 
@@ -48,7 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default="suburban", choices=SCENE_KINDS, help="which evaluation recording")
     p.add_argument("--episode", type=cli.integer(0, None, "--episode"), default=0,
                    help="the flight the page opens on, and the one --video renders")
-    cli.add_attribution_arguments(p)
+    from xuav_jax.explain import attribution  # here: the registry imports JAX, about 1 s of a bare --help
+
+    cli.add_attribution_arguments(p, attribution)
     p.add_argument("--window-size", type=cli.window_size, default=5,
                    help="steps per window (paper: 5 = 0.5 s at 10 Hz)")
     p.add_argument("--recording", default=None, help="episodes.npz to read (default runs/eval/<scene>/episodes.npz)")
@@ -61,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--glb", default=None, metavar="PATH", help="also write the obstacles and flights as a glTF binary")
     p.add_argument("--video", nargs="?", const="", default=None, metavar="PATH",
                    help="also render flight --episode to MP4 (default runs/report/<scene>/episode<k>.mp4)")
-    p.add_argument("--video-size", type=_size, default=(640, 360), metavar="WxH", help="video frame size (default 640x360)")
+    p.add_argument("--video-size", type=cli.width_height("--video-size", 16, 4096, even=True), default=(640, 360), metavar="WxH", help="video frame size (default 640x360)")
     p.add_argument("--video-steps", type=cli.integer(1, None, "--video-steps"), default=None, metavar="N",
                    help="render only the first N steps of the flight")
     p.add_argument("--gl", default="egl,osmesa", help="offscreen OpenGL backends to try for --video, in order")
@@ -135,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     from xuav_jax.config import Config
-    from xuav_jax.report import atomic_write_bytes
+    from xuav_jax.files import atomic_write_bytes
     from xuav_jax.sim.env import EnvConfig
 
     env_config = cli.configured(args, Config(env=EnvConfig(scene=args.scene))).env  # a bad override: before any work

@@ -17,6 +17,9 @@ from xuav_jax.explain.attribution import METHODS
 from xuav_jax.explain.trust import BARS, RESULTS, SCENES, load_recordings, markdown, plot_curves, run_suite
 from xuav_jax.files import atomic_write_bytes
 
+MAX_WINDOWS_PER_SCENE = 20_000
+"""the most windows per scene the suite takes (each window's steps are re-flown)"""
+
 
 def count(lo: int):
     """argparse type: an integer >= ``lo``."""
@@ -39,8 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None, help="policy .msgpack (default: the one the recordings name)")
     p.add_argument("--methods", nargs="+", default=list(METHODS), metavar="METHOD",
                    help=f"attribution methods ({', '.join(METHODS)}; default all)")
-    p.add_argument("--windows-per-scene", type=count(1), default=750, help="windows with an action taken per scene")
-    p.add_argument("--steady-windows-per-scene", type=count(0), default=250,
+    p.add_argument("--windows-per-scene", type=cli.integer(1, MAX_WINDOWS_PER_SCENE, "--windows-per-scene"), default=750,
+                   help=f"windows with an action taken per scene (1..{MAX_WINDOWS_PER_SCENE:,}: each re-flies its steps)")
+    p.add_argument("--steady-windows-per-scene", type=cli.integer(0, MAX_WINDOWS_PER_SCENE, "--steady-windows-per-scene"), default=250,
                    help="steady windows (a held speed or heading, no Fig. 2 class) taken per scene (0: skip)")
     p.add_argument("--min-windows", type=count(1), default=1000, help="refuse to run on fewer windows in all")
     p.add_argument("--random-draws", type=count(1), default=8, help="random orders per explained action")
