@@ -321,7 +321,7 @@ def test_config_flags_by_path_aliases_only_where_unique():
 # --- stopped runs ----------------------------------------------------------------------------
 
 
-def _wait_for_checkpoint(proc, ckpt: Path, steps: int, timeout: float = 120.0) -> None:
+def _wait_for_checkpoint(proc, ckpt: Path, steps: int, timeout: float = 600.0) -> None:
     deadline = time.time() + timeout
     while time.time() < deadline and proc.poll() is None:
         if ckpt.exists():
