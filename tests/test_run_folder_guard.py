@@ -246,10 +246,12 @@ def test_long_names_keep_their_temp_names_within_the_limit(tmp_path):
         files.atomic_write_bytes(tmp_path / (name + "x"), b"no")
 
 
+@pytest.mark.slow
 def test_every_trained_policy_in_the_repository_passes_the_load_check():
     """The bounds are far above what training gives: every committed policy loads."""
-    for path in sorted(REPO.glob("**/*.msgpack")):
-        if ".venv" in path.parts or not path.with_suffix(".json").is_file() or "runs" in path.parts:
+    tracked = subprocess.run(["git", "ls-files", "*.msgpack"], cwd=REPO, capture_output=True, text=True).stdout.split()
+    for path in (REPO / p for p in tracked):
+        if not path.with_suffix(".json").is_file():
             continue
         params, _ = ckpt.load_policy_params(path)
         largest = max(float(np.abs(np.asarray(x)).max()) for x in __import__("jax").tree_util.tree_leaves(params))
