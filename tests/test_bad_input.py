@@ -178,7 +178,7 @@ EVAL = [
 
 EXPLAIN = [
     (["--recording", "{files}/no_episodes.npz"], "holds no episodes"),
-    (["--recording", "{files}/good.npz", "--checkpoint", "{files}/run_nan_weights/policy.msgpack"], "has non-finite weights"),
+    (["--recording", "{files}/good.npz", "--checkpoint", "{files}/run_nan_weights/policy.msgpack"], "was not flown by the weights"),
     (["--recording", "{files}/good.npz", "--episode", "9"], "episodes 0..3"),
     (["--recording", "{files}/good.npz", "--window", "100000"], "valid --window is 0.."),
     (["--recording", "{files}/good.npz", "--window-size", "1"], "--window-size must be an integer in [2, 10000]"),
@@ -337,9 +337,8 @@ DEPLOY = [
     (_IMAGE + ["{files}/depth_nan.npy"], "2304 NaN pixels"),
     (_IMAGE + ["{files}/depth_negative.npy"], "2304 negative pixels"),
     (_IMAGE + ["{files}/depth_zero.npy"], "the depth image is all zero"),
-    (_IMAGE + ["{files}/depth_mm.npy"], "uint16, not float metres (millimetres? divide by 1000)"),
     (_IMAGE + ["{files}/missing.npy"], "does not exist"),
-    (_IMAGE + ["{files}/good.npz"], "is not a .npy array"),
+    (_IMAGE + ["{files}/good.npz"], "pass a .png (16-bit millimetres, 0 = no data) or a .npy"),
     (["--image", "{files}/depth_ok.npy", "--goal", "1,2", "--odometry", "0,0,0,3,0"], "is 36 x 64; this camera's is 720 x 1280"),
     (["--image", "{files}/depth_ok.npy"], "--image needs --goal"),
     (_IMAGE + ["{files}/depth_ok.npy", "--set", "env.camera.fov_h_deg=100"], "was trained with camera.fov_h_deg 110.0 (here 100.0)"),

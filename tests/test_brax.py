@@ -43,7 +43,7 @@ def test_brax_wrappers_give_fresh_episodes(env):
     episodes end over N steps as the first one's length allows, as under our AutoReset."""
     from brax.envs.wrappers import training
 
-    from xuav_jax.sim.env import CRASH
+    from xuav_jax.sim.env import CRASH, TIME_LIMIT
     from xuav_jax.sim.wrappers import AutoReset
 
     n, steps, limit = 6, 100, 20

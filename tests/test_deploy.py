@@ -273,7 +273,7 @@ def test_a_rendered_pose_saved_as_a_16_bit_png_flies_as_its_float_image(small_re
     from xuav_jax.flight import policy
 
     fn, _ = policy.load("sac")
-    pilot = Pilot(fn, DepthGrid(ZED), window=1)
+    pilot = Pilot(fn, DepthGrid(ZED), method="gradient", window=1)  # the paper's gradient needs no reference
     a_png, a_float = (pilot(img, goal, xy, yaw, 4.0, 0.1) for img in (mm, metres))
     np.testing.assert_allclose(a_png.obs, a_float.obs, atol=0.0005 / features.DEPTH_RANGE + 1e-6)
     np.testing.assert_allclose(a_png.action, a_float.action, atol=1e-3)

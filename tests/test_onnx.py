@@ -23,15 +23,15 @@ OBSERVATIONS = 10_000
 
 @pytest.fixture(scope="module")
 def flown(suburban_env):
-    """The first 10,000 observations (and the actions taken) of 48 suburban episodes flown by
+    """The first 10,000 observations (and the actions taken) of 64 suburban episodes flown by
     the shipped policy, every step of each flight in turn (seed 0: the Table I row's episodes)."""
     from xuav_jax.flight.policy import load
     from xuav_jax.sim.rollout import run_episodes
 
     policy_fn, _ = load("sac")
-    rec = run_episodes(suburban_env, jax.jit(policy_fn), 48, seed=0, record=True)
-    steps = [(t, k) for k in range(48) for t in range(int(rec["length"][k]))]
-    assert len(steps) >= OBSERVATIONS, f"48 flights gave {len(steps)} steps"
+    rec = run_episodes(suburban_env, jax.jit(policy_fn), 64, seed=0, record=True)
+    steps = [(t, k) for k in range(64) for t in range(int(rec["length"][k]))]
+    assert len(steps) >= OBSERVATIONS, f"64 flights gave {len(steps)} steps"
     t, k = np.array(steps[:OBSERVATIONS]).T
     return rec["obs"][t, k], rec["action"][t, k]
 
