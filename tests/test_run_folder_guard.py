@@ -67,7 +67,7 @@ def test_a_held_lock_refuses_naming_the_holder_and_a_dead_one_does_not_block(tmp
 def test_two_trainings_of_one_folder_one_is_refused_the_other_runs_whole(tmp_path):
     """A second ``train`` on the folder, fresh or ``--resume``, is refused in one line naming the
     first, before any work; the first ends with the bytes of a run nobody disturbed."""
-    steps = ["--train.total_env_steps", "6400"]  # long enough to outlive both refusals
+    steps = ["--train.total_env_steps", "48000"]  # long enough (about 10 s) to outlive both refusals
     first = _train("--runs-dir", str(tmp_path), "--name", "shared", *steps)
     lock, ckpt_path = tmp_path / "shared" / ".lock", tmp_path / "shared" / ckpt.CHECKPOINT
     deadline = time.time() + 300
