@@ -25,6 +25,7 @@ from xuav_jax.files import atomic_write_bytes, portable
 from xuav_jax.flight.policy import digest
 from xuav_jax.flight.seeds import markdown, plot, summary
 from xuav_jax.sac.checkpoint import load_policy_params
+from xuav_jax.sac.run import RESUMABLE
 from xuav_jax.sac.selection import success_rates
 from xuav_jax.scenes.splits import TABLE_ROWS
 from xuav_jax.sim.env import EnvConfig, make_env
@@ -62,8 +63,9 @@ def read_runs(run_dirs: list[Path]) -> list[dict]:
 
 
 def _without_seed(config: dict) -> dict:
-    train = {k: v for k, v in config.get("train", {}).items() if k not in ("seed", "time_budget_s", "checkpoint_every_s")}
-    return {**config, "train": train}
+    """``config`` less ``train.seed`` and what a resume may change (:data:`xuav_jax.sac.run.RESUMABLE`)."""
+    drop = {"seed"} | {path.split(".", 1)[1] for path in RESUMABLE if path.startswith("train.")}
+    return {**config, "train": {k: v for k, v in config.get("train", {}).items() if k not in drop}}
 
 
 def score_runs(run_dirs: list[Path], episodes: int, out: Path, command: str, rows=TABLE_ROWS, log=print) -> dict:
