@@ -51,25 +51,29 @@ class Config:
 
 
 _RECIPE = Config(
-    env=EnvConfig(layouts=9, starts=StartConfig(near_goal_start_prob=0.2), reward=RewardConfig(delta=0.997)),
+    env=EnvConfig(layouts=32, starts=StartConfig(near_goal_start_prob=0.2), reward=RewardConfig(delta=0.997)),
     train=TrainConfig(
         total_env_steps=720_000,
-        time_budget_s=1500.0,
         eval_every_steps=120_000,
         checkpoint_every_s=120.0,
         replay_capacity=1_000_000,
         updates_per_iteration=2,
         select_scene_seeds=VALIDATION_LAYOUTS,
-        eval_during_episodes=300,
+        eval_during_episodes=500,
+        select_tolerance=0.015,
     ),
     sac=SACConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), critic_layer_norm=False),
 )
 """The training recipe: 16 envs, 2 SAC updates of batch 256 per iteration through 128-wide
 actor and critics (without LayerNorm), eq. (3)'s delta = 0.997 (a hover step costs
 alpha_1 * 0.003 * d / d_0: with delta = 1 hovering is free, and the policy hovered in front of
-tall buildings), nine suburban layouts, a fifth of the episodes started at rest near the goal,
-720k env steps; every 120k steps the deterministic policy flies 300 episodes spread over
-suburban validation layouts 4-6 (tiled, each episode in a random one) and the best one ships.
+tall buildings), 32 suburban layouts (the committed one and generated 1000-1030: the variety
+that unseen layouts need; a step costs the same as with 9), a fifth of the episodes started at
+rest near the goal, 720k env steps and no wall-clock cap (the recipe is its steps).  Every 120k
+steps the deterministic policy flies 500 episodes spread over suburban validation layouts 4-8
+(tiled, each episode in a random one); the latest policy within 1.5 points of the best ships
+(near 97.5% a difference of two 500-episode rates has a standard error of 1.0 point: an early
+policy that wins by less is a coin, and the early picks were the ones that failed on urban).
 The widths and delta were chosen on 2,000 episodes of suburban and urban validation layouts
 4-8 (``experiments/results/recipe_validation.json``; docs/recipe.md)."""
 
@@ -83,7 +87,6 @@ _GPU = tree.replace(_RECIPE, {
     "train.eval_every_steps": 750_000,
     "train.iterations_per_call": 100,
     "train.checkpoint_every_s": 600.0,
-    "train.time_budget_s": 900.0,
 })
 """The GPU recipe: the same env, reward, starts, networks and selection as the cpu recipe, with
 1,024 envs, 8 updates of batch 4,096 per iteration (the shape that reached 95% in 50 s on one
@@ -103,9 +106,8 @@ robustness sweep's gusts at 6 m/s) and ZED 2-like depth noise; the validation fl
 the policy fly the same mixture.  Fixed before any of its numbers were seen."""
 
 PRESETS: dict[str, Config] = {
-    # 2 CPU cores: the updates set the pace (about 1,000 env-steps/s); the step budget, not
-    # the wall clock (a safety cap), ends the run, so a seed gives the same policy on every
-    # run of one machine.
+    # 2 CPU cores: the updates set the pace (about 2,000 env-steps/s); the step budget ends
+    # the run, so a seed gives the same policy on every run of one machine, whatever its load.
     "cpu": _RECIPE,
     # One GPU: thousands of envs, large batches.  Several seeds at once: python -m xuav_jax.release seeds.
     "gpu": _GPU,

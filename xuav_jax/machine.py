@@ -64,6 +64,22 @@ def cpuinfo() -> tuple[str | None, list[str] | None]:
     return (model.group(1).strip() if model else None), (flags.group(1).split() if flags else None)
 
 
+def cpu_id() -> str | None:
+    """``"<vendor> family F model M stepping S"`` from /proc/cpuinfo (None where unreadable): what
+    "the same CPU model" means for bit-for-bit results (the model name alone, "AMD EPYC" on a
+    virtual machine, covers several generations)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            text = f.read()
+    except OSError:
+        return None
+    fields = {k: re.search(rf"^{k}\s*:\s*(.+)$", text, re.M) for k in ("vendor_id", "cpu family", "model", "stepping")}
+    if not all(fields.values()):
+        return None
+    vendor, family, model, stepping = (m.group(1).strip() for m in fields.values())
+    return f"{vendor} family {family} model {model} stepping {stepping}"
+
+
 def usable_cpus() -> int:
     """Logical CPUs this process may run on (its affinity mask, e.g. under ``taskset``)."""
     try:
@@ -75,7 +91,7 @@ def usable_cpus() -> int:
 def fingerprint(backend: bool = True) -> dict:
     """The machine and software that produced a result (JSON-ready).
 
-    Keys: ``cpu_model``, ``machine`` (``x86_64``...), ``isa`` (the :data:`ISA_FLAGS` this CPU
+    Keys: ``cpu_model``, ``cpu_id`` (:func:`cpu_id`), ``machine`` (``x86_64``...), ``isa`` (the :data:`ISA_FLAGS` this CPU
     has, in that order; ``None`` where /proc/cpuinfo is unreadable), ``cpu_count`` (logical
     CPUs of the host), ``usable_cpus`` (of this process), ``jax``, ``jaxlib``, ``backend``
     (``jax.default_backend()``; ``None`` when ``backend=False``, which leaves jax
@@ -88,6 +104,7 @@ def fingerprint(backend: bool = True) -> dict:
     default_backend = jax.default_backend() if backend else None
     return {
         "cpu_model": model or platform.processor() or None,
+        "cpu_id": cpu_id(),
         "machine": platform.machine(),
         "isa": None if flags is None else [f for f in ISA_FLAGS if f in have],
         "cpu_count": os.cpu_count(),

@@ -82,7 +82,7 @@ class TrainConfig:
     total_env_steps: int = 200_000
     """stop after this many environment steps (summed over envs): the budget that makes a run reproducible"""
     time_budget_s: float = 0.0
-    """also stop once training has run this many wall-clock seconds, a safety cap (0 = no limit)"""
+    """a user's wall-clock cap: also stop once training has run this many seconds (0 = none, as every preset); a run it cuts says so in its result and card"""
     updates_per_iteration: int = 4
     """SAC gradient updates after each vectorised env step"""
     iterations_per_call: int = 50
@@ -100,7 +100,9 @@ class TrainConfig:
     eval_every_steps: int = 0
     """env steps between deterministic evaluations during training, which pick the policy that ships (0 = none: the last policy ships)"""
     eval_during_episodes: int = 100
-    """episodes per evaluation during training (seeds distinct from the final evaluation's)"""
+    """episodes per evaluation during training (seeds distinct from the final evaluation's); at least one per selection layout"""
+    select_tolerance: float = 0.0
+    """the latest evaluated policy whose success is at most this far below the best evaluation's ships (0 = the best; later preferred within the noise)"""
     select_scene_seeds: tuple[int, ...] = ()
     """the evaluations during training fly these generated layouts of the training scene (tiled; validation layouts no result table reports); empty = the training env"""
 
@@ -117,6 +119,10 @@ class TrainConfig:
             (self.time_budget_s >= 0, "time_budget_s must be >= 0"),
             (self.eval_every_steps >= 0, "eval_every_steps must be >= 0"),
             (self.eval_during_episodes >= 1, "eval_during_episodes must be >= 1"),
+            (not (self.eval_every_steps and self.select_scene_seeds) or self.eval_during_episodes >= len(self.select_scene_seeds),
+             f"eval_during_episodes ({self.eval_during_episodes}) must give each of the {len(self.select_scene_seeds)} "
+             "selection layouts (train.select_scene_seeds) at least one episode"),
+            (0.0 <= self.select_tolerance < 1.0, "select_tolerance must be in [0, 1)"),
             (all(0 <= x < TRAINING_LAYOUT_SEED and x not in UNSEEN_LAYOUTS for x in self.select_scene_seeds),
              f"select_scene_seeds must be validation layouts: >= 0, below {TRAINING_LAYOUT_SEED} (trained on) "
              f"and not {', '.join(map(str, UNSEEN_LAYOUTS))} (reported)"),

@@ -181,7 +181,10 @@ def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, conf
         finals = [{"success_rate": r["success_rate"], **{k: n / t.eval_episodes for k, n in r["counts"].items() if k != "success"},
                    "num_episodes": t.eval_episodes} for r in success_rates(eval_env, params, t.eval_episodes, keys)]
     device = trainer.mesh.devices.flat[0]
-    run = {"wall_clock_s": round(wall, 3), "env_steps": _steps(ts), "device": f"{device.platform}: {device.device_kind}",
+    cut = _steps(ts) < t.total_env_steps  # only the user's --time-budget-s ends a run early
+    cut_note = {"cut_by_time_budget": (f"train.time_budget_s = {t.time_budget_s:g} s stopped it at env step {_steps(ts):,} "
+                                       f"of {t.total_env_steps:,}: not the recipe's run") if cut else None}
+    run = {**cut_note, "wall_clock_s": round(wall, 3), "env_steps": _steps(ts), "device": f"{device.platform}: {device.device_kind}",
            "machine": fingerprint(), "devices": trainer.mesh.size, "processes": jax.process_count(), "commands": folder.commands,
            "config": to_dict(config), "seeds": seeds, "checkpoint_bytes": folder.checkpoint_bytes}
     per_seed = []
@@ -189,7 +192,7 @@ def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, conf
         chosen = selector.best_steps[i] if selector.best is not None else _steps(ts)
         final = finals[i]
         card = {"env": folder.env_name, "seed": seed, "env_steps": chosen, "final_success_rate": final and final["success_rate"],
-                "machine": run["machine"]}
+                "machine": run["machine"], **cut_note}
         if selector.best is not None:
             card.update(selection_env=selector.name, selection_success_rate=selector.best_success[i],
                         selection_episodes=selector.episodes)

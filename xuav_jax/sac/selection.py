@@ -3,8 +3,14 @@
 Every ``eval_every_steps`` env steps (and at the end) each seed's current deterministic policy
 flies ``eval_during_episodes`` episodes of the selection env (validation layouts that no
 result table reports, or the training env) with the same reset keys every time (its own
-seed's), so the scores compare; each seed's best so far (ties: the later) is exported as its
-``best_policy.*`` and ships.  All seeds fly in one rollout (:func:`success_rates`).
+seed's), so the scores compare.  Each evaluated policy is kept as ``evaluated/policy_<step>.*``
+(so every candidate can be flown again off-line), and the one that ships is the **latest whose
+score is within** ``select_tolerance`` **of the best score** (0: the best; ties: the later),
+exported as ``best_policy.*``: with a few hundred episodes a one-point difference is noise, and
+early policies that win by noise are the ones that fail on unseen scenes.  The rule needs only
+the best score so far: a new policy is taken when it is within the tolerance of the best
+(itself included), which leaves, after any number of evaluations, the latest policy within the
+tolerance of the final best.  All seeds fly in one rollout (:func:`success_rates`).
 Triggered by env steps, never by wall clock, so a seed picks the same policy on every run of
 one program.
 """
@@ -66,6 +72,7 @@ class BestPolicy:
         self.seeds = folder.seeds
         self.every = config.train.eval_every_steps
         self.episodes = config.train.eval_during_episodes
+        self.tolerance = config.train.select_tolerance
         self.keys = episode_keys(self.seeds, EVAL_KEY_SALT, self.episodes)
         self.evals: list[list[dict]] = [[] for _ in self.seeds]
         self.best = None  # stacked params of each seed's best policy
@@ -95,11 +102,12 @@ class BestPolicy:
         return self.enabled and (env_steps // self.every > prev_steps // self.every or last)
 
     def evaluate(self, ts, env_steps: int, wall_clock: float) -> list[dict]:
-        """Score every seed's current policy, keep each one that is its seed's best so far; returns the points."""
+        """Score every seed's current policy, keep each one the rule takes (see the module); returns the points."""
         params = stacked_policy_params(self.trainer, ts)
         rates = success_rates(self.env, params, self.episodes, self.keys)
         points = [{"env_steps": env_steps, "wall_clock_s": round(wall_clock, 3), "success_rate": r["success_rate"]} for r in rates]
-        improved = np.array([p["success_rate"] >= b for p, b in zip(points, self.best_success)])
+        top = [max([p["success_rate"]] + [e["success_rate"] for e in evals]) for p, evals in zip(points, self.evals)]
+        improved = np.array([p["success_rate"] >= t - self.tolerance - 1e-12 for p, t in zip(points, top)])
         if self.best is None:
             self.best = params
         else:
@@ -107,14 +115,18 @@ class BestPolicy:
             self.best = jax.tree.map(pick, params, self.best)
         for i, point in enumerate(points):
             self.evals[i].append(point)
+            self._export(i, "evaluated/policy_%07d" % env_steps, jax.tree.map(lambda x: x[i], params), env_steps, point["success_rate"])
             if improved[i]:
                 self.best_success[i], self.best_steps[i] = point["success_rate"], env_steps
-                ckpt.export_policy(self.folder.seed_dir(i) / "best_policy", self.seed_best(i), self.folder.config,
-                                   *self.folder.sizes, {"env": self.folder.env_name, "seed": self.seeds[i], "env_steps": env_steps,
-                                                        "selection_success_rate": point["success_rate"],
-                                                        "selection_env": self.name, "selection_episodes": self.episodes})
+                self._export(i, "best_policy", self.seed_best(i), env_steps, point["success_rate"])
             self.folder.write_json("evals.json", self.evals[i], seed_index=i)
         return points
+
+    def _export(self, index: int, name: str, params, env_steps: int, success_rate: float) -> None:
+        ckpt.export_policy(self.folder.seed_dir(index) / name, params, self.folder.config, *self.folder.sizes,
+                           {"env": self.folder.env_name, "seed": self.seeds[index], "env_steps": env_steps,
+                            "selection_success_rate": success_rate, "selection_env": self.name,
+                            "selection_episodes": self.episodes})
 
     def seed_best(self, index: int):
         """Seed ``index``'s best params so far (None before the first evaluation)."""

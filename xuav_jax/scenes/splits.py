@@ -9,7 +9,7 @@ the committed scenes and ``UNSEEN_LAYOUTS`` of both kinds, which nothing trains 
 TRAINING_LAYOUT_SEED = 1000
 """generated layouts for training on several (``env.layouts > 1``) use seeds 1000, 1001, ...,
 clear of the low seeds the tables report and the validation layouts"""
-VALIDATION_LAYOUTS = (4, 5, 6)
+VALIDATION_LAYOUTS = (4, 5, 6, 7, 8)
 """the generated suburban layouts a run chooses its policy on (``train.select_scene_seeds``)"""
 UNSEEN_LAYOUTS = (1, 2, 3)
 """the generated layouts every table reports: never trained on, never used to choose a policy"""
