@@ -3,6 +3,7 @@ end in one line with exit status 130/143 within a second or two; a run that fail
 before its first training call ends leaves no run folder; no empty TensorBoard file; no
 ``MUJOCO_LOG.TXT`` in the working folder."""
 
+import csv
 import os
 import signal
 import subprocess
@@ -128,3 +129,64 @@ def test_mujoco_writes_no_log_file_into_the_working_folder(tmp_path, monkeypatch
     mujoco.mj_step(model, data)  # MuJoCo warns: "Nan, Inf or huge value in QPOS"
     assert data.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number == 1
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def _stop_once(tmp_path, flags, index: int, sig, phase: str, delay: float):
+    """Start a toy training ``r<index>``, send ``sig`` ``delay`` seconds into ``phase``; return (stderr, exit status)."""
+    folder = tmp_path / f"r{index}"
+    proc = subprocess.Popen([sys.executable, "-m", "xuav_jax.train", *flags, "--name", folder.name], cwd=tmp_path,
+                            env=dict(os.environ, PYTHONPATH=str(REPO)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ready = {"start-up": lambda: True,  # importing JAX, parsing, the env build
+             "compilation": lambda: (folder / "checkpoint.msgpack").exists(),  # the step-0 checkpoint: the first call compiles
+             "loop": lambda: (folder / "progress.csv").exists() and len((folder / "progress.csv").read_text().splitlines()) > 2}[phase]
+    deadline = time.time() + 120
+    while not ready() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    time.sleep(delay)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    return err, proc.returncode
+
+
+@pytest.mark.slow
+def test_one_signal_gives_one_stop_line_at_any_moment(tmp_path):
+    """24 runs, each stopped once by one of the four signals at a random moment of start-up,
+    of the env build and first compilation, or of the loop and its checkpoint writes (one after
+    every call here): exactly one ``stopped by`` line, exit status 128 + the signal, and either no
+    run folder (stopped before the first call ended) or one whose checkpoint reads whole and
+    matches its last CSV row; the last such folder resumes."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from xuav_jax.sac import CheckpointError, read_checkpoint_meta
+
+    rng = np.random.default_rng(43)
+    flags = [*TOY, "--train.total_env_steps", "2000000", "--train.checkpoint_every_s", "0", "--train.eval_every_steps", "0",
+             "--runs-dir", str(tmp_path)]
+    cases = [(i, sig, phase, float(rng.uniform(0.0, {"start-up": 3.0, "compilation": 0.3, "loop": 1.0}[phase])))
+             for i, (sig, phase) in enumerate((s, p) for p in ("start-up", "compilation", "loop")
+                                              for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT) * 2)]
+    with ThreadPoolExecutor(2) as pool:  # two at a time: the machine's two cores
+        outcomes = list(pool.map(lambda c: _stop_once(tmp_path, flags, *c), cases))
+    kept = []
+    for (i, sig, phase, delay), (err, status) in zip(cases, outcomes):
+        where = f"run {i}, {sig.name} {delay:.2f} s into {phase}: {err[-800:]}"
+        lines = [line for line in err.splitlines() if "stopped by" in line]
+        assert len(lines) == 1 and sig.name in lines[0], where
+        assert status == 128 + sig, where
+        folder = tmp_path / f"r{i}"
+        if not folder.exists():
+            continue
+        try:
+            meta = read_checkpoint_meta(folder / "checkpoint.msgpack")
+        except CheckpointError as e:
+            raise AssertionError(f"{where}: {e}") from None
+        rows = list(csv.DictReader((folder / "progress.csv").open())) if (folder / "progress.csv").exists() else []
+        assert (int(rows[-1]["env_steps"]) if rows else 0) == meta["env_steps"], where
+        kept.append((folder, meta))
+    assert len(kept) >= 8, "the loop's runs keep their folders"
+    folder, meta = kept[-1]  # resumed for two more seconds of training (a budget change a resume may make)
+    proc = subprocess.run([sys.executable, "-m", "xuav_jax.train", *flags, "--name", folder.name, "--resume",
+                           "--train.time_budget_s", str(meta["wall_clock_s"] + 2.0)], cwd=tmp_path,
+                          env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert read_checkpoint_meta(folder / "checkpoint.msgpack")["env_steps"] > meta["env_steps"]

@@ -18,6 +18,12 @@ during an XLA compilation (tens of seconds in C++) would be held until the compi
 * once a training run holds progress (:meth:`Stopper.keep`), it prints one line saying the current
   call is being finished, and the loop saves a checkpoint and stops (:attr:`Stopper.signal`).
 
+Each signal is decided once, by the watcher alone, under one lock with the mode switches
+(:meth:`Stopper.keep`, :meth:`Stopper.abort_mode`): the signal either becomes the loop's
+:attr:`~Stopper.signal` (the loop stops with its checkpoint line) or exits at once (the exit
+line), never both.  :meth:`Stopper.abort_mode` returns a signal the loop was handed but had not
+acted on yet, so the loop can still stop on it.
+
 Every command installs one (:func:`xuav_jax.cli.main`); :func:`active` is the installed one.
 Before that, while ``python -m xuav_jax.<command>`` imports JAX and MuJoCo (seconds),
 :func:`stop_quietly_while_starting` ends the program in one line (nothing is written then).
@@ -74,6 +80,8 @@ class Stopper:
         self.lock = threading.RLock()
         """held while a file the stop must not cut is written; the watcher takes it before it exits"""
         self._abort: list = []
+        self._mode = threading.Lock()
+        """taken by the watcher while it decides a signal and by the mode switches"""
         self._keeping = None
         self._told = False
         self._pipe = None
@@ -86,7 +94,8 @@ class Stopper:
     def keep(self, message: str) -> None:
         """From now on a signal lets the loop finish its call (``message`` is the line printed);
         the loop reads :attr:`signal` and saves a checkpoint."""
-        self._keeping = message
+        with self._mode:
+            self._keeping = message
 
     @property
     def keeping(self) -> bool:
@@ -98,9 +107,13 @@ class Stopper:
         if callback in self._abort:
             self._abort.remove(callback)
 
-    def abort_mode(self) -> None:
-        """Back to exiting at once on a signal (the run holding progress has ended)."""
-        self._keeping = None
+    def abort_mode(self) -> int | None:
+        """Back to exiting at once on a signal (the run holding progress has ended); returns the
+        signal that arrived while keeping (None if none did): from here no signal is both the
+        loop's and an exit."""
+        with self._mode:
+            self._keeping = None
+            return self.signal
 
     # --------------------------------------------------------------------- installation
 
@@ -110,7 +123,7 @@ class Stopper:
         r, w = os.pipe()
         os.set_blocking(w, False)
         self._pipe = (r, w)
-        handler = lambda signum, _frame: setattr(self, "signal", self.signal or signum)  # noqa: E731
+        handler = lambda signum, _frame: None  # noqa: E731  (the C-level handler's byte on the pipe is what counts)
         self._old = ({s: signal.signal(s, handler) for s in SIGNALS}, signal.set_wakeup_fd(w))
         threading.Thread(target=self._watch, name="xuav-signals", daemon=True).start()
         _active.append(self)
@@ -138,14 +151,16 @@ class Stopper:
                 os.close(w)
                 return
             signum = byte[0]
-            self.signal = self.signal or signum
-            if self._keeping is not None:
-                if not self._told:
-                    self._told = True
-                    with contextlib.suppress(Exception):  # after SIGHUP the terminal may be gone
-                        print(f"\n{name(signum)}: {self._keeping}", file=sys.__stderr__ or sys.stderr, flush=True)
-                continue
-            self._exit(signum)
+            with self._mode:
+                keeping = self._keeping
+                if keeping is not None:
+                    self.signal = self.signal or signum
+            if keeping is None:
+                self._exit(signum)
+            if not self._told:
+                self._told = True
+                with contextlib.suppress(Exception):  # after SIGHUP the terminal may be gone
+                    print(f"\n{name(signum)}: {keeping}", file=sys.__stderr__ or sys.stderr, flush=True)
 
     def _exit(self, signum: int) -> None:
         with self.lock:  # no file is being written now, and none will be

@@ -140,20 +140,27 @@ def _train(env, config, folder: RunFolder, stop: signals.Stopper, *, mesh, selec
             points = selector.evaluate(ts, env_steps, wall) if lead and selector.due(prev, env_steps, last) else None
             if progress_fn is not None and lead:
                 progress_fn(rows, points)
-            if stop.signal is not None or time.perf_counter() - t_ckpt >= t.checkpoint_every_s:
+            signum = stop.signal  # read once: the checkpoint below is the one the stop line names
+            if signum is not None or time.perf_counter() - t_ckpt >= t.checkpoint_every_s:
                 folder.save((ts, env_state, buffer), selector, wall0 + time.perf_counter() - t_start)
                 t_ckpt = time.perf_counter()
-            if _stop_everywhere(stop.signal is not None):
-                raise Interrupted(f"stopped by {signals.name(stop.signal)} at env step {env_steps}; checkpoint saved "
-                                  f"({folder.checkpoint_bytes / 2**20:.0f} MiB with the replay buffer)", stop.signal or 0)
+            if _stop_everywhere(signum is not None):
+                raise _interrupted(signum, env_steps, folder)
         folder.save((ts, env_state, buffer), selector, wall)
     finally:
         folder.close()
-    stop.abort_mode()  # the run is saved whole: a signal from here on stops at once
+    signum = stop.abort_mode()  # the run is saved whole: a signal from here on stops at once
+    if _stop_everywhere(signum is not None):  # one that came during the last call or save stops here
+        raise _interrupted(signum, env_steps, folder)
     if not lead:
         return {"env": folder.env_name, "run_dir": portable(folder.dir), "final_success_rate": None, "env_steps": env_steps,
                 "process_index": jax.process_index()}
     return _finish(folder, trainer, ts, eval_env, selector, config, wall, cost)
+
+
+def _interrupted(signum: int | None, env_steps: int, folder: RunFolder) -> Interrupted:
+    return Interrupted(f"stopped by {signals.name(signum)} at env step {env_steps}; checkpoint saved "
+                       f"({folder.checkpoint_bytes / 2**20:.0f} MiB with the replay buffer)", signum or 0)
 
 
 def _steps(ts) -> int:
