@@ -6,7 +6,7 @@ import json
 
 from xuav_jax import machine
 
-KEYS = {"cpu_model", "machine", "isa", "cpu_count", "usable_cpus", "jax", "jaxlib", "backend", "xla_flags", "packages"}
+KEYS = {"cpu_model", "cpu_id", "machine", "isa", "cpu_count", "usable_cpus", "jax", "jaxlib", "backend", "xla_flags", "packages"}
 
 
 def test_fingerprint_keys_and_json():
@@ -15,6 +15,7 @@ def test_fingerprint_keys_and_json():
     assert fp["usable_cpus"] >= 1 and fp["cpu_count"] >= fp["usable_cpus"]
     assert fp["backend"] in ("cpu", "gpu", "tpu", "cuda", "rocm")
     assert fp["isa"] is None or set(fp["isa"]) <= set(machine.ISA_FLAGS)
+    assert fp["cpu_id"] is None or " family " in fp["cpu_id"] and " model " in fp["cpu_id"]
     json.dumps(fp)
 
 

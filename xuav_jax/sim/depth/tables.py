@@ -112,13 +112,13 @@ def build_tables(model, cfg: CameraConfig = CameraConfig(), workspace_half: floa
     tables = {}
     for kind, a in arrays.items():
         lists = []
-        for i in range(n):
-            for j in range(n):
-                x0, y0 = cx0[i], cy0[j]
-                dx = np.maximum(np.maximum(x0 - a["pos"][:, 0], a["pos"][:, 0] - (x0 + cfg.grid_cell)), 0)
-                dy = np.maximum(np.maximum(y0 - a["pos"][:, 1], a["pos"][:, 1] - (y0 + cfg.grid_cell)), 0)
-                near = np.hypot(dx, dy) <= reach + a["radius"]
-                lists.append(np.nonzero(near)[0])
+        px, py, limit = a["pos"][:, 0], a["pos"][:, 1], reach + a["radius"]
+        dy_all = np.maximum(np.maximum(cy0[:, None] - py, py - (cy0[:, None] + cfg.grid_cell)), 0)  # (n, G)
+        for i in range(n):  # row by row: only the geoms within reach of the row's x range, every column at once
+            dx = np.maximum(np.maximum(cx0[i] - px, px - (cx0[i] + cfg.grid_cell)), 0)
+            rows = np.nonzero(dx <= limit)[0]
+            near = np.hypot(dx[rows], dy_all[:, rows]) <= limit[rows]  # (n, R), the per-cell test of every geom
+            lists.extend(rows[np.nonzero(near[j])[0]] for j in range(n))
         count = len(a["pos"])
         width = max(1, max(len(x) for x in lists))
         cells = np.full((n * n, width), count, np.int32)
