@@ -14,7 +14,11 @@ cd "$(dirname "$0")/.."
 seeds=${1:-0-7}
 parallel=${2:-2}
 py=${PY:-.venv/bin/python}
-list=$(python3 -c "import sys; a, _, b = sys.argv[1].partition('-'); print(' '.join(map(str, range(int(a), int(b or a) + 1))) if '-' in sys.argv[1] else sys.argv[1].replace(',', ' '))" "$seeds")
+# the seeds as every command reads them (distinct, in [0, 2**32)): one line and exit 2 otherwise
+list=$("$py" -c "import sys; from xuav_jax.cli import seed_list
+try: print(' '.join(map(str, seed_list(sys.argv[1]))))
+except Exception as e: sys.exit(f'error: {e}')" "$seeds") || exit 2
+case "$parallel" in ''|*[!0-9]*|0) echo "error: PARALLEL must be a positive integer, got '$parallel'" >&2; exit 2 ;; esac
 mkdir -p runs
 cores=$(nproc)
 declare -A on_core  # core -> pid of the run pinned there
