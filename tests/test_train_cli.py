@@ -389,3 +389,21 @@ def test_time_budget_stops_training(tmp_path):
     assert proc.returncode == 0, err
     result = json.loads((tmp_path / "r.json").read_text())
     assert 3.0 <= result["wall_clock_s"] < 60.0 and result["env_steps"] < 100000000
+
+
+@pytest.mark.slow
+def test_the_same_seed_on_one_core_or_two_gives_the_same_policy_bytes(tmp_path):
+    """What the README and the card say reproduces bit for bit: the same seed on the same CPU model
+    and XLA flags (pinned by the command), here on one core and on every core, gives the same
+    policy file; the card records the CPU (family / model / stepping) and the flags it ran with."""
+    flags = ["--env", "toy", "--runs-dir", str(tmp_path), *_flags({**SMALL, "train.eval_episodes": 4}),
+             "--total-env-steps", "800", "--seed", "3"]
+    one = subprocess.run([sys.executable, "-m", "xuav_jax.train", *flags, "--name", "one"], cwd=REPO, capture_output=True,
+                         text=True, timeout=300, preexec_fn=lambda: os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}))
+    every = subprocess.run([sys.executable, "-m", "xuav_jax.train", *flags, "--name", "every"], cwd=REPO,
+                           capture_output=True, text=True, timeout=300)
+    assert one.returncode == 0 and every.returncode == 0, (one.stderr[-1000:], every.stderr[-1000:])
+    assert (tmp_path / "one" / "policy.msgpack").read_bytes() == (tmp_path / "every" / "policy.msgpack").read_bytes()
+    cards = [json.loads((tmp_path / n / "policy.json").read_text())["machine"] for n in ("one", "every")]
+    assert cards[0]["usable_cpus"] == 1 and cards[0]["cpu_id"] == cards[1]["cpu_id"]
+    assert all("--xla_cpu_max_isa=AVX2" in c["xla_flags"] for c in cards)
