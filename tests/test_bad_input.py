@@ -174,6 +174,8 @@ EVAL = [
     (["--set", "env.camera.grid_cols=7", "env.camera.method=rays"], "col_groups (5) must divide the ray columns"),
     (["--set", "env.camera.grid_rows=7", "env.camera.grid_cols=7"],
      "was trained on a 5x5 depth grid but the environment has 7x7: pass --set env.camera.grid_rows=5"),
+    (["--env.camera.depth_range", "30"], "was trained with env.camera.depth_range 20.0 but the environment has 30.0"),
+    (["--set", "env.goal_distance=100"], "pass --set env.goal_distance=120.0"),
 ]
 
 EXPLAIN = [
@@ -211,6 +213,8 @@ EXPLAIN = [
     (["--recording", "{files}/good.npz", "--set", "env.camera.grid_rows=3", "env.camera.grid_cols=3"],
      "good.npz is of a 5x5 depth grid but the environment has 3x3"),
     (["--recording", "{files}/good.npz", "--set", "env.camera.grid_rows=0"], "grid_rows and grid_cols must be whole"),
+    (["--recording", "{files}/good.npz", "--env.camera.depth_range", "30"], "was trained with env.camera.depth_range 20.0"),
+    (["--recording", "{files}/good.npz", "--env.camera.fov_h_deg", "100"], "was trained with env.camera.fov_h_deg 110.0"),
     (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
     (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
 ]
@@ -243,6 +247,7 @@ REPORT = [
     (["--seed", "4294967296"], "a seed must be an integer in [0, 4294967295]"),
     (["--episodes", "20001"], "--episodes must be an integer in [1, 20000]"),
     (["--recording", "{files}/good.npz", "--checkpoint", "/nonexistent/p.msgpack"], "does not exist"),
+    (["--recording", "{files}/good.npz", "--env.camera.depth_range", "30"], "was trained with env.camera.depth_range 20.0"),
 ]
 
 SCENES = [
@@ -308,6 +313,7 @@ RELEASE = [
     (["seeds", "--set", "train.seed=3"], "train.seed is set by --seeds here"),
     (["seeds", "--set", "env.camera.grid_cols=0"], "grid_rows and grid_cols must be whole numbers >= 1"),
     (["table", "--set", "env.camera.grid_rows=7", "env.camera.grid_cols=7"], "was trained on a 5x5 depth grid"),
+    (["table", "--env.camera.depth_range", "30"], "was trained with env.camera.depth_range 20.0"),
 ]
 
 TRUST = [
@@ -341,9 +347,10 @@ DEPLOY = [
     (_IMAGE + ["{files}/good.npz"], "pass a .png (16-bit millimetres, 0 = no data) or a .npy"),
     (["--image", "{files}/depth_ok.npy", "--goal", "1,2", "--odometry", "0,0,0,3,0"], "is 36 x 64; this camera's is 720 x 1280"),
     (["--image", "{files}/depth_ok.npy"], "--image needs --goal"),
-    (_IMAGE + ["{files}/depth_ok.npy", "--set", "env.camera.fov_h_deg=100"], "was trained with camera.fov_h_deg 110.0 (here 100.0)"),
-    (["--replay", "{files}/good.npz", "--set", "env.camera.depth_range=30"], "was trained with camera.depth_range 20.0"),
-    (["--replay", "{files}/good.npz", "--env.camera.forward_offset", "0.5"], "was trained with camera.forward_offset 0.2"),
+    (_IMAGE + ["{files}/depth_ok.npy", "--set", "env.camera.fov_h_deg=100"],
+     "was trained with env.camera.fov_h_deg 110.0 but the environment has 100.0"),
+    (["--replay", "{files}/good.npz", "--set", "env.camera.depth_range=30"], "was trained with env.camera.depth_range 20.0"),
+    (["--replay", "{files}/good.npz", "--env.camera.forward_offset", "0.5"], "was trained with env.camera.forward_offset 0.2"),
     (["--replay", "{files}/good.npz", "--set", "env.scene=urban"], "env.scene is set by the recording"),
     (["--replay", "{files}/good.npz", "--set", "env.camera.grid_rows=3", "env.camera.grid_cols=3"],
      "is of a 5x5 depth grid but the environment has 3x3"),
@@ -355,7 +362,7 @@ DEPLOY = [
     (["--check", "--scenes", "mars"], "--scenes takes scenes from"),
     (["--replay", "{files}/good.npz", "--window-size", "1"], "--window-size must be an integer in [2, 10000]"),
     (["--replay", "{files}/good.npz", "--window-size", "1000000000"], "--window-size must be an integer in [2, 10000]"),
-    (["--check", "--resolution", "64x36", "--set", "env.camera.fov_v_deg=60"], "was trained with camera.fov_v_deg 70.0"),
+    (["--check", "--resolution", "64x36", "--set", "env.camera.fov_v_deg=60"], "was trained with env.camera.fov_v_deg 70.0"),
     ([], "one of the arguments --replay --check --image is required"),
 ]
 

@@ -92,21 +92,22 @@ def test_cameras_that_cannot_give_the_grid_are_refused():
 
 
 def test_a_card_must_match_the_env():
+    """The deploy camera's field of view and the goal distance are the card's (checked at the load)."""
     import dataclasses
 
-    from xuav_jax.deploy.pilot import CardMismatchError, check_card
     from xuav_jax.flight.policy import default_policy
+    from xuav_jax.sac import ContractMismatchError
+    from xuav_jax.sac.checkpoint import check_contract
     from xuav_jax.sim.env import EnvConfig
 
     card = json.loads(default_policy().with_suffix(".json").read_text())
-    check_card(card, EnvConfig())
+    check_contract("the policy", card, EnvConfig().contract)
     other = EnvConfig(camera=dataclasses.replace(EnvConfig().camera, fov_h_deg=100.0))
-    with pytest.raises(CardMismatchError, match=r"camera.fov_h_deg 110.0 \(here 100.0\)"):
-        check_card(card, other)
-    with pytest.raises(CardMismatchError, match="goal_distance"):
-        check_card(card, EnvConfig(goal_distance=100.0))
-    with pytest.raises(CardMismatchError, match="records no env config"):
-        check_card({"format": "x"}, EnvConfig())
+    with pytest.raises(ContractMismatchError, match=r"env.camera.fov_h_deg 110.0 but the environment has 100.0"):
+        check_contract("the policy", card, other.contract)
+    with pytest.raises(ContractMismatchError, match="goal_distance"):
+        check_contract("the policy", card, EnvConfig(goal_distance=100.0).contract)
+    check_contract("the policy", {"format": "x"}, EnvConfig().contract)  # a card without a config: the defaults
 
 
 def test_the_pilot_explains_its_last_window_as_explain_does():

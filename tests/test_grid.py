@@ -195,12 +195,13 @@ def _tiny_policy(tmp_path, rows, cols, name="p"):
 def test_a_policy_card_records_its_grid_and_refuses_another(tmp_path):
     from xuav_jax.flight import policy
     from xuav_jax.sac import GridMismatchError
-    from xuav_jax.sac.checkpoint import policy_grid
+    from xuav_jax.sac.checkpoint import policy_contract
 
     weights, card_path = _tiny_policy(tmp_path, 7, 7)
     card = json.loads(card_path.read_text())
     assert (card["grid_rows"], card["grid_cols"], card["obs_size"]) == (7, 7, 53)
-    fn, _ = policy.load("sac", str(weights), FeatureLayout(7, 7))
+    assert card["contract"] == dataclasses.asdict(features.Contract(grid_rows=7, grid_cols=7))
+    fn, _ = policy.load("sac", str(weights), features.Contract(grid_rows=7, grid_cols=7))
     assert fn(jnp.zeros(53)).shape == (2,)
     with pytest.raises(GridMismatchError) as err:
         policy.load("sac", str(weights))  # the default env's 5 x 5
@@ -209,7 +210,40 @@ def test_a_policy_card_records_its_grid_and_refuses_another(tmp_path):
     shipped = json.loads(policy.default_policy().with_suffix(".json").read_text())
     assert (shipped["grid_rows"], shipped["grid_cols"]) == (5, 5)
     old = {k: v for k, v in shipped.items() if not k.startswith("grid_")}
-    assert policy_grid(old) == features.DEFAULT_LAYOUT  # a card from before grids: 5 x 5
+    assert policy_contract(old).layout == features.DEFAULT_LAYOUT  # a card from before grids: 5 x 5
+
+
+def test_every_load_compares_the_whole_contract(tmp_path):
+    """Grid, depth range, field of view, mount and goal distance: recorded on the card, compared at
+    every load; a card from before contracts gives each from its config tree, else the default."""
+    from xuav_jax.flight import policy
+    from xuav_jax.sac import CheckpointError, ContractMismatchError, GridMismatchError
+    from xuav_jax.sac.checkpoint import check_contract, policy_contract
+    from xuav_jax.sim.env import EnvConfig
+
+    assert EnvConfig().contract == features.Contract()
+    shipped = json.loads(policy.default_policy().with_suffix(".json").read_text())
+    assert "contract" not in shipped  # written before contracts: read from its config tree
+    assert policy_contract(shipped) == features.Contract()
+    assert policy_contract({"format": "x"}) == features.Contract()  # no config either: the defaults
+    wide = {"config": {"env": {"camera": {"depth_range": 30, "fov_h_deg": 90.0}, "goal_distance": 100.0}}}
+    assert policy_contract(wide) == features.Contract(depth_range=30.0, fov_h_deg=90.0, goal_distance=100.0)
+    assert policy_contract({**wide, "contract": {"depth_range": 25.0}}).depth_range == 25.0  # the record first
+    far = EnvConfig(camera=dataclasses.replace(depth.CameraConfig(), depth_range=30.0))
+    with pytest.raises(ContractMismatchError) as err:
+        check_contract("policy p", shipped, far.contract)
+    assert not isinstance(err.value, GridMismatchError)
+    assert str(err.value) == ("policy p was trained with env.camera.depth_range 20.0 but the environment has 30.0: its "
+                              "features would mean something else; pass --set env.camera.depth_range=20.0, or a policy "
+                              "trained for this env")
+    moved = EnvConfig(goal_distance=100.0, camera=dataclasses.replace(depth.CameraConfig(), forward_offset=0.5, fov_v_deg=60.0))
+    with pytest.raises(ContractMismatchError, match="env.camera.fov_v_deg 70.0, env.camera.forward_offset 0.2, "
+                                                    "env.goal_distance 120.0 but the environment has 60.0, 0.5, 100.0"):
+        policy.load("sac", None, moved.contract)
+    for bad in ({"contract": {"depth_range": "far"}}, {"contract": {"goal_distance": float("nan")}},
+                {"contract": {"grid_rows": 0}}, {"grid_cols": 2.5}):
+        with pytest.raises(CheckpointError, match="a policy card records"):
+            policy_contract(bad)
 
 
 def test_a_recording_of_another_grid_is_refused(small_recording, tmp_path):

@@ -101,8 +101,8 @@ def _finished_run(run: Path) -> tuple[dict, dict]:
     if bad:
         raise cli.UsageError(f"{path} has an invalid {', '.join(bad)}: {_SHIP_HINT}")
     try:
-        # the shipped policy flies the default env: its 5 x 5 grid
-        params, card = load_policy_params(run / "policy", action_size=features.NUM_ACTIONS, layout=features.DEFAULT_LAYOUT)
+        # the shipped policy flies the default env: its contract (5 x 5 grid, 20 m, ...)
+        params, card = load_policy_params(run / "policy", action_size=features.NUM_ACTIONS, contract=features.Contract())
     except CheckpointError as e:
         raise cli.UsageError(f"{e}: {_SHIP_HINT}") from None
     import jax

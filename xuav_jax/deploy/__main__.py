@@ -179,8 +179,7 @@ def _intrinsics(args, camera):
 
 def _policy(args, env_config, recorded: str | None = None):
     """``(policy_fn, path)`` of ``--checkpoint`` (else the policy the recording names, by its portable
-    name, if it exists, else the shipped one), card checked."""
-    from xuav_jax.deploy.pilot import check_card
+    name, if it exists, else the shipped one), its card's contract checked against this env's."""
     from xuav_jax.flight.policy import default_policy
     from xuav_jax.sac import load_policy
     from xuav_jax.sim import features
@@ -191,8 +190,7 @@ def _policy(args, env_config, recorded: str | None = None):
     path = args.checkpoint or (str(named) if named is not None and named.is_file() else str(default_policy()))
     if not Path(path).is_file():
         raise UsageError(f"checkpoint {path} does not exist")
-    fn, card = load_policy(path, action_size=features.NUM_ACTIONS, layout=env_config.camera.layout)
-    check_card(card, env_config, f"policy {path}")
+    fn, _ = load_policy(path, action_size=features.NUM_ACTIONS, contract=env_config.contract)
     return fn, path
 
 
@@ -225,7 +223,6 @@ def _progress_line(text: str, end: bool = False) -> None:
 def _check(args, out, command: str) -> int:
     from xuav_jax import machine
     from xuav_jax.deploy.check import measure
-    from xuav_jax.deploy.pilot import check_card
     from xuav_jax.flight.policy import default_policy
     from xuav_jax.sac import load_policy_params
     from xuav_jax.scenes.layout import SCENE_KINDS
@@ -242,8 +239,7 @@ def _check(args, out, command: str) -> int:
     path = args.checkpoint or str(default_policy())
     if not Path(path).is_file():
         raise UsageError(f"checkpoint {path} does not exist")
-    check_card(load_policy_params(path, action_size=features.NUM_ACTIONS, layout=config.camera.layout)[1], config,
-               f"policy {path}")
+    load_policy_params(path, action_size=features.NUM_ACTIONS, contract=config.contract)  # a policy of another contract: now
     intr = _intrinsics(args, config.camera)
     print(f"check: {episodes} episodes per scene of {', '.join(scenes)}, every {args.every}th pose, "
           f"{intr.width}x{intr.height} depth images ...", file=sys.stderr)

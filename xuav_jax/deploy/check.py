@@ -40,7 +40,7 @@ def measure(scenes=("suburban", "urban"), episodes: int = 4, every: int = 5, see
 
     intrinsics = intrinsics or Intrinsics.from_fov(1280, 720)
     layout = (env_config or EnvConfig()).camera.layout
-    policy_fn, desc = policy.load("sac", checkpoint, layout)
+    policy_fn, desc = policy.load("sac", checkpoint, (env_config or EnvConfig()).contract)
     per_scene, all_err, all_env, all_img, worst = {}, [], [], [], []
     for scene in scenes:
         env = make_env(dataclasses.replace(env_config or EnvConfig(), scene=scene))

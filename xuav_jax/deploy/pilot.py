@@ -1,4 +1,4 @@
-"""Frame in, command and explanation out: :class:`Pilot`, and the check that a policy's card fits.
+"""Frame in, command and explanation out: :class:`Pilot`.
 
 Each frame (depth image + goal + odometry) becomes the features (:mod:`xuav_jax.deploy`),
 the deterministic action of the policy, its command (``v = (a0 + 1) / 2 * 8`` m/s, ``omega =
@@ -18,32 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from xuav_jax.errors import UserError
 from xuav_jax.sim import features
-
-CARD_CAMERA_FIELDS = ("fov_h_deg", "fov_v_deg", "depth_range", "forward_offset")
-"""the camera settings a policy's inputs depend on (:func:`check_card`)"""
-
-
-class CardMismatchError(UserError):
-    """A policy whose card records another env than the one it would fly (one line)."""
-
-
-def check_card(card: dict, env_config, name: str = "the policy") -> None:
-    """``CardMismatchError`` unless the card's env has this env's camera (field of view, range,
-    mount) and goal distance: what the features depend on.  (The depth grid is checked where the
-    policy loads: :class:`xuav_jax.sac.GridMismatchError`.)"""
-    env = (card.get("config") or {}).get("env") if isinstance(card, dict) else None
-    if not isinstance(env, dict) or not isinstance(env.get("camera"), dict):
-        raise CardMismatchError(f"the card of {name} records no env config: cannot check it fits this camera")
-    cam = env_config.camera
-    wrong = [f"camera.{f} {env['camera'].get(f)} (here {getattr(cam, f)})" for f in CARD_CAMERA_FIELDS
-             if env["camera"].get(f) != getattr(cam, f)]
-    if env.get("goal_distance", features.GOAL_DISTANCE) != env_config.goal_distance:
-        wrong.append(f"goal_distance {env.get('goal_distance')} (here {env_config.goal_distance})")
-    if wrong:
-        raise CardMismatchError(f"{name} was trained with {', '.join(wrong)}: its features would mean something else; "
-                                "fly it with its card's camera or pass a policy trained for this one")
 
 
 @dataclasses.dataclass

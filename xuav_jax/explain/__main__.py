@@ -105,7 +105,7 @@ def _run(args) -> int:
         raise UsageError(f"window {args.window}..{args.window + ws - 1} runs past the end of episode {k} "
                          f"({length} steps): valid --window is 0..{last}")
     reference = parse_reference(args.reference, rec, layout) if method.uses_reference else None
-    policy_fn, _ = policy.load("sac", checkpoint, layout)
+    policy_fn, _ = policy.load("sac", checkpoint, env_config.contract)
     attribute = make_attribution(policy_fn, method.name, reference)
     obs, act = rec["obs"][:length, index], rec["action"][:length, index]
     outcome = str(rec["outcome_names"][int(rec["outcome"][index])]) if "outcome_names" in rec else str(int(rec["outcome"][index]))

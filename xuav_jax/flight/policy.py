@@ -1,6 +1,6 @@
 """Loading a policy to fly: the shipped one, a checkpoint, or the fly-straight baseline.
 
-``load(checkpoint, layout=env.layout)`` returns a pure, jittable ``policy_fn(obs (..., F)) -> action (..., 2)``
+``load(policy, checkpoint, env_config.contract)`` returns a pure, jittable ``policy_fn(obs (..., F)) -> action (..., 2)``
 that is differentiable w.r.t. ``obs`` (the explanations differentiate it), and a description
 naming the weights by their SHA-256, so a recording says which weights flew it, and by their
 portable name (``xuav_jax/assets/policies/suburban_sac.msgpack``; :func:`xuav_jax.files.locate`
@@ -34,11 +34,11 @@ def digest(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def load(policy: str = "sac", checkpoint: str | None = None, layout: features.FeatureLayout = features.DEFAULT_LAYOUT):
+def load(policy: str = "sac", checkpoint: str | None = None, contract: features.Contract = features.Contract()):
     """``(policy_fn, description)`` for ``policy`` ``sac`` (``checkpoint``, default the shipped
     policy) or ``straight``; ``CheckpointError`` for a missing or unusable file, and its
-    ``GridMismatchError`` for a policy whose card records another depth grid than ``layout``
-    (the env's, :attr:`xuav_jax.sim.env.NavEnv.layout`)."""
+    ``ContractMismatchError`` for a policy whose card records another contract (grid, depth range,
+    field of view, mount, goal distance) than ``contract`` (the env's: ``EnvConfig.contract``)."""
     if policy == "straight":
         from xuav_jax.flight.baselines import straight_policy
 
@@ -48,7 +48,7 @@ def load(policy: str = "sac", checkpoint: str | None = None, layout: features.Fe
     if policy != "sac":
         raise CheckpointError(f"unknown policy {policy!r}; valid: {', '.join(POLICIES)}")
     path = Path(checkpoint) if checkpoint else default_policy()
-    fn, card = load_policy(path, action_size=features.NUM_ACTIONS, layout=layout)
+    fn, card = load_policy(path, action_size=features.NUM_ACTIONS, contract=contract)
     return fn, {"policy": "sac", "checkpoint": portable(path), "checkpoint_sha256": digest(path),
                 "card_env_steps": card.get("env_steps")}
 

@@ -29,7 +29,7 @@ from xuav_jax.sac.run import RESUMABLE
 from xuav_jax.sac.selection import success_rates
 from xuav_jax.scenes.splits import TABLE_ROWS
 from xuav_jax.sim.env import EnvConfig, make_env
-from xuav_jax.sim.features import DEFAULT_LAYOUT, NUM_ACTIONS
+from xuav_jax.sim.features import NUM_ACTIONS, Contract
 
 FORMAT = "xuav_jax.recipe_runs/1"
 
@@ -72,7 +72,7 @@ def score_runs(run_dirs: list[Path], episodes: int, out: Path, command: str, row
     """Fly every run's policy on ``rows`` (``episodes`` each, eval's episodes); write ``out``.*; return the result."""
     runs = read_runs(run_dirs)
     t0 = time.perf_counter()
-    stacked = [load_policy_params(r["dir"] / "policy", action_size=NUM_ACTIONS, layout=DEFAULT_LAYOUT)[0] for r in runs]
+    stacked = [load_policy_params(r["dir"] / "policy", action_size=NUM_ACTIONS, contract=Contract())[0] for r in runs]
     params = jax.tree.map(lambda *x: jnp.stack(x), *stacked)
     digests = [digest(r["dir"] / "policy.msgpack") for r in runs]
     previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}

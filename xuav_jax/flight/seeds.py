@@ -120,7 +120,7 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
         log(f"training stopped by the wall-clock cap (train.time_budget_s) at {trained['env_steps']:,} of "
             f"{config.train.total_env_steps:,} env steps: the table is of those policies, not of the recipe")
     stacked = [load_policy_params(locate(r["run_dir"]) / "policy", action_size=NUM_ACTIONS,
-                                  layout=config.env.camera.layout)[0] for r in per_seed]
+                                  contract=config.env.contract)[0] for r in per_seed]
     params = jax.tree.map(lambda *x: jax.numpy.stack(x), *stacked)
     previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
     same = previous.get("seeds_trained") == seeds and previous.get("env_steps") == trained["env_steps"] \

@@ -59,7 +59,7 @@ def evaluate(config: EnvConfig, episodes: int, seed: int, policy: str, checkpoin
     import jax
     from tqdm import tqdm
 
-    policy_fn, desc = policies.load(policy, checkpoint, config.camera.layout)  # a policy of another grid: before the env
+    policy_fn, desc = policies.load(policy, checkpoint, config.contract)  # a policy of another contract: before the env
     env = env or make_env(config)
     jitted = jax.jit(policy_fn)
     bar = tqdm(total=episodes, desc=row_label(config, policy), unit="ep", disable=quiet, leave=False)

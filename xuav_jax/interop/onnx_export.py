@@ -33,7 +33,6 @@ features in order and records the source policy's SHA-256 and env steps.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -76,11 +75,9 @@ def build_model(params: dict, card: dict | None = None, source: str = "", sha256
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
-    from xuav_jax.sac.checkpoint import policy_grid
+    from xuav_jax.sac.checkpoint import policy_contract
 
-    card = card or {}
-    camera = ((card.get("config") or {}).get("env") or {}).get("camera") or {}
-    layout = dataclasses.replace(policy_grid(card), depth_range=float(camera.get("depth_range", features.DEPTH_RANGE)))
+    layout = policy_contract(card or {}).layout
     in_doc = input_doc(layout)
 
     layers = params["actor"]["params"]
@@ -145,7 +142,7 @@ def export(policy: str | Path | None, out: str | Path) -> dict:
 
     from xuav_jax.files import atomic_write_bytes
     from xuav_jax.flight.policy import default_policy, digest
-    from xuav_jax.sac.checkpoint import load_policy_params, policy_grid
+    from xuav_jax.sac.checkpoint import load_policy_params, policy_contract
 
     try:
         import onnx  # noqa: F401
@@ -155,7 +152,7 @@ def export(policy: str | Path | None, out: str | Path) -> dict:
     if not path.is_file():
         raise OnnxExportError(f"policy {path} does not exist")
     params, card = load_policy_params(path, action_size=features.NUM_ACTIONS)
-    grid = policy_grid(card)
+    grid = policy_contract(card).layout
     if card.get("obs_size") != grid.num_features:
         raise OnnxExportError(f"policy {path} has {card.get('obs_size')} inputs but its card's {grid} depth grid "
                               f"needs {grid.num_features}")

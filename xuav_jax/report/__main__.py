@@ -86,10 +86,10 @@ def _load(args, env_config):
                          notify=lambda message: print(message, file=sys.stderr))
 
 
-def _policy(checkpoint: str, layout):
+def _policy(checkpoint: str, contract):
     from xuav_jax.flight import policy
 
-    return policy.load("sac", checkpoint, layout)
+    return policy.load("sac", checkpoint, contract)
 
 
 def provenance(rec: dict, rec_path: Path, checkpoint: str, method: str, open_episode: int, command: str = "") -> dict:
@@ -153,7 +153,7 @@ def _run(args) -> int:
     k = args.episode
     if k >= n_eps:
         raise UsageError(f"episode {k} is not in {rec_path} (episodes 0..{n_eps - 1})")
-    policy_fn, _ = _policy(checkpoint, layout)
+    policy_fn, _ = _policy(checkpoint, env_config.contract)
 
     from xuav_jax.explain.attribution import get_method
     from xuav_jax.explain.sources import parse_reference

@@ -9,6 +9,7 @@ for tests.
 
 from xuav_jax.sac.checkpoint import (
     CheckpointError,
+    ContractMismatchError,
     GridMismatchError,
     export_policy,
     load_checkpoint,
@@ -23,6 +24,7 @@ from xuav_jax.sac.training import Trainer, TrainingState, make_trainer
 
 __all__ = [
     "CheckpointError",
+    "ContractMismatchError",
     "GridMismatchError",
     "SACConfig",
     "TrainConfig",

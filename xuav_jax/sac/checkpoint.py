@@ -18,8 +18,10 @@ Every failure a user can cause raises ``CheckpointError`` with a one-line messag
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import jax
@@ -29,7 +31,7 @@ from flax import serialization
 from xuav_jax.errors import UserError
 from xuav_jax.files import atomic_write_bytes
 from xuav_jax.sac.networks import actor_from_params, policy_apply
-from xuav_jax.sim.features import FeatureLayout
+from xuav_jax.sim.features import Contract, FeatureLayout
 from xuav_jax.tree import to_dict
 
 CHECKPOINT_FORMAT = "xuav_jax.sac.checkpoint/3"
@@ -59,7 +61,11 @@ class CheckpointError(UserError):
     """A missing, corrupt or mismatching checkpoint or policy file (one-line message)."""
 
 
-class GridMismatchError(CheckpointError):
+class ContractMismatchError(CheckpointError):
+    """A policy trained with other input settings than the env's (:class:`~xuav_jax.sim.features.Contract`; one line)."""
+
+
+class GridMismatchError(ContractMismatchError):
     """A policy trained on another depth grid than the env's (one line naming both)."""
 
 
@@ -261,41 +267,65 @@ def input_text(layout: FeatureLayout) -> str:
             "in that order, unnormalised")
 
 
-def policy_grid(card: dict) -> FeatureLayout:
-    """The depth grid a policy card records (``grid_rows``, ``grid_cols``; else its config's
-    camera; a card from before grids were configurable means the paper's 5 x 5)."""
-    camera = ((card.get("config") or {}).get("env") or {}).get("camera") or {}
-    default = FeatureLayout()
-    rows = card.get("grid_rows", camera.get("grid_rows", default.rows))
-    cols = card.get("grid_cols", camera.get("grid_cols", default.cols))
+def _mapping(value) -> dict:
+    return value if isinstance(value, dict) else {}
+
+
+def policy_contract(card: dict) -> Contract:
+    """The :class:`~xuav_jax.sim.features.Contract` a policy card records: each field from its
+    ``contract``, else (a card written before contracts) the card's ``grid_rows`` / ``grid_cols``
+    and its config tree's env, else the default (``EnvConfig()``'s: the paper's 5 x 5 grid, 20 m,
+    110 x 70 degrees, 0.2 m, 120 m); ``CheckpointError`` for a value that is no setting."""
+    env = _mapping(_mapping(card.get("config")).get("env"))
+    recorded = [_mapping(card.get("contract")), {k: card[k] for k in ("grid_rows", "grid_cols") if k in card},
+                {**_mapping(env.get("camera")), **({"goal_distance": env["goal_distance"]} if "goal_distance" in env else {})}]
+    values = {f.name: next((source[f.name] for source in recorded if f.name in source), getattr(Contract(), f.name))
+              for f in dataclasses.fields(Contract)}
+    rows, cols = values["grid_rows"], values["grid_cols"]
     if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in (rows, cols)):
         raise CheckpointError(f"a policy card records a depth grid of {rows!r} x {cols!r}, not two whole numbers >= 1")
-    return FeatureLayout(rows, cols)
+    for name, value in values.items():
+        if name not in ("grid_rows", "grid_cols"):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise CheckpointError(f"a policy card records {Contract.PATHS[name]} {value!r}, not a number")
+            values[name] = float(value)
+    return Contract(**values)
 
 
-def check_grid(source: str, card: dict, layout: FeatureLayout) -> None:
-    """:class:`GridMismatchError` unless the card's depth grid is ``layout``'s."""
-    have = policy_grid(card)
-    if have != layout:
+def check_contract(source: str, card: dict, contract: Contract) -> None:
+    """:class:`ContractMismatchError` unless the card's contract is ``contract`` (the env's):
+    :class:`GridMismatchError` for another grid, else one line naming every other setting that differs."""
+    have = policy_contract(card)
+    if have.layout != contract.layout:
         raise GridMismatchError(
-            f"{source} was trained on a {have.rows}x{have.cols} depth grid but the environment has {layout.rows}x{layout.cols}: "
-            f"pass --set env.camera.grid_rows={have.rows} env.camera.grid_cols={have.cols}, or a policy trained on "
-            f"{layout.rows}x{layout.cols}")
+            f"{source} was trained on a {have.grid_rows}x{have.grid_cols} depth grid but the environment has "
+            f"{contract.grid_rows}x{contract.grid_cols}: pass --set env.camera.grid_rows={have.grid_rows} "
+            f"env.camera.grid_cols={have.grid_cols}, or a policy trained on {contract.grid_rows}x{contract.grid_cols}")
+    wrong = have.differences(contract)
+    if wrong:
+        paths = [Contract.PATHS[name] for name in wrong]
+        raise ContractMismatchError(
+            f"{source} was trained with " + ", ".join(f"{path} {getattr(have, n)}" for path, n in zip(paths, wrong))
+            + " but the environment has " + ", ".join(f"{getattr(contract, n)}" for n in wrong)
+            + ": its features would mean something else; pass --set "
+            + " ".join(f"{path}={getattr(have, n)}" for path, n in zip(paths, wrong)) + ", or a policy trained for this env")
 
 
 def export_policy(path, policy_params: dict, config, obs_size: int, action_size: int, card: dict | None = None):
     """Write ``<path>.msgpack`` (params for ``policy_apply``) and the JSON card ``<path>.json``.
 
-    ``policy_params`` is ``Trainer.policy_params(ts)``; ``config`` the run's config tree (its
-    camera's depth grid is recorded as ``grid_rows``, ``grid_cols``).
+    ``policy_params`` is ``Trainer.policy_params(ts)``; ``config`` the run's config tree (its env's
+    :class:`~xuav_jax.sim.features.Contract` is recorded as ``contract``, the grid also as
+    ``grid_rows``, ``grid_cols``).
     ``card`` adds fields to the card (env name, env steps, success rate, ...).  Returns the two paths.
     """
     msgpack_path, card_path = _policy_paths(path)
-    camera = getattr(getattr(config, "env", None), "camera", None)
-    layout = camera.layout if camera is not None else None
+    contract = getattr(getattr(config, "env", None), "contract", None)
+    layout = contract.layout if contract is not None else None
     if layout is not None and layout.num_features != int(obs_size):
-        layout = None  # not the navigation env's observation (the toy env's): no grid to record
-    grid = {} if layout is None else {"grid_rows": layout.rows, "grid_cols": layout.cols}
+        layout = None  # not the navigation env's observation (the toy env's): no contract to record
+    grid = {} if layout is None else {"grid_rows": layout.rows, "grid_cols": layout.cols,
+                                      "contract": dataclasses.asdict(contract)}
     params = jax.device_get(policy_params)
     content = {
         "format": POLICY_FORMAT,
@@ -323,11 +353,11 @@ def export_policy(path, policy_params: dict, config, obs_size: int, action_size:
 
 
 def load_policy_params(path, obs_size: int | None = None, action_size: int | None = None,
-                       layout: FeatureLayout | None = None) -> tuple[dict, dict]:
+                       contract: Contract | None = None) -> tuple[dict, dict]:
     """``(params, card)`` of an exported policy; ``policy_apply(params, obs)`` runs it.
 
-    ``layout`` (the env's :class:`~xuav_jax.sim.features.FeatureLayout`) checks the card's depth
-    grid first (:class:`GridMismatchError`) and sets ``obs_size`` to its feature count."""
+    ``contract`` (the env's, ``EnvConfig.contract``) checks the card's first
+    (:func:`check_contract`) and sets ``obs_size`` to its feature count."""
     msgpack_path, card_path = _policy_paths(path)
     if not card_path.is_file():
         raise CheckpointError(f"policy card {card_path} does not exist (export_policy writes it beside {msgpack_path.name})")
@@ -341,9 +371,9 @@ def load_policy_params(path, obs_size: int | None = None, action_size: int | Non
     for name in ("obs_size", "action_size"):
         if content.get(name) != card.get(name):
             raise CheckpointError(f"policy {msgpack_path} and its card disagree on {name}")
-    if layout is not None:
-        check_grid(f"policy {msgpack_path}", card, layout)
-        obs_size = layout.num_features
+    if contract is not None:
+        check_contract(f"policy {msgpack_path}", card, contract)
+        obs_size = contract.layout.num_features
     _check_sizes(f"policy {msgpack_path}", card, obs_size, action_size)
     params = content.get("params")
     try:
@@ -390,13 +420,13 @@ def check_policy_params(params: dict, source: str) -> None:
                                   "trained policy reaches: it has diverged or is not a policy")
 
 
-def load_policy(path, obs_size: int | None = None, action_size: int | None = None, layout: FeatureLayout | None = None):
+def load_policy(path, obs_size: int | None = None, action_size: int | None = None, contract: Contract | None = None):
     """``(policy_fn, card)``: ``policy_fn(obs) -> action`` with the params bound.
 
     ``policy_fn`` is pure, jittable and differentiable w.r.t. ``obs`` ``(..., obs_size)``.
-    Pass ``obs_size``/``action_size`` (or the env's ``layout``) to have them validated against the file.
+    Pass ``obs_size``/``action_size`` (or the env's ``contract``) to have them validated against the file.
     """
-    params, card = load_policy_params(path, obs_size, action_size, layout)
+    params, card = load_policy_params(path, obs_size, action_size, contract)
 
     def policy_fn(obs):
         return policy_apply(params, obs)

@@ -107,6 +107,14 @@ class EnvConfig:
         ]
 
     @property
+    def contract(self) -> features.Contract:
+        """What a policy flying this env must have been trained with: grid, depth range, field of
+        view, mount, goal distance (:class:`xuav_jax.sim.features.Contract`)."""
+        c = self.camera
+        return features.Contract(c.grid_rows, c.grid_cols, float(c.depth_range), float(c.fov_h_deg), float(c.fov_v_deg),
+                                 float(c.forward_offset), float(self.goal_distance))
+
+    @property
     def mixes_calm(self) -> bool:
         """Whether episodes are drawn calm or disturbed (``calm_share`` > 0 with wind or noise on)."""
         return self.calm_share > 0.0 and (self.wind.enabled or self.depth_noise.enabled)

@@ -33,6 +33,8 @@ import numpy as np
 
 DEPTH_RANGE = 20.0  # m, ZED 2 range used by the paper
 GOAL_DISTANCE = 120.0  # m, start-to-goal distance (paper V-A)
+FOV_H_DEG, FOV_V_DEG = 110.0, 70.0  # degrees, the ZED 2's field of view
+FORWARD_OFFSET = 0.2  # m, the camera's mount ahead of the UAV's centre
 V_MAX = 8.0  # m/s, DJI Matrice 300 planar speed limit
 OMEGA_MAX = math.radians(80.0)  # rad/s, paper III-B (omega_max = 80 deg/s)
 
@@ -125,6 +127,40 @@ class FeatureLayout:
 
 DEFAULT_LAYOUT = FeatureLayout()
 """the paper's 5 x 5 grid (``CameraConfig()``'s)"""
+
+
+@dataclasses.dataclass(frozen=True)
+class Contract:
+    """What a policy's inputs mean: the env settings its features depend on, recorded on its card
+    (``"contract"``) and compared with the env's at every load (:func:`xuav_jax.sac.checkpoint.check_contract`).
+
+    The grid gives the cells and their order, the field of view and the mount what each cell
+    sees, the range the depth encoding (``f = (R - depth) / R``), the goal distance the scale of
+    ``2D Distance``.  ``EnvConfig.contract`` gives an env's; the defaults are ``EnvConfig()``'s.
+    """
+
+    grid_rows: int = 5
+    grid_cols: int = 5
+    depth_range: float = DEPTH_RANGE
+    fov_h_deg: float = FOV_H_DEG
+    fov_v_deg: float = FOV_V_DEG
+    forward_offset: float = FORWARD_OFFSET
+    goal_distance: float = GOAL_DISTANCE
+
+    PATHS = {"grid_rows": "env.camera.grid_rows", "grid_cols": "env.camera.grid_cols",
+             "depth_range": "env.camera.depth_range", "fov_h_deg": "env.camera.fov_h_deg",
+             "fov_v_deg": "env.camera.fov_v_deg", "forward_offset": "env.camera.forward_offset",
+             "goal_distance": "env.goal_distance"}
+    """each field's path in the config tree (the ``--set`` that changes it)"""
+
+    @property
+    def layout(self) -> FeatureLayout:
+        """The observation of this contract: its grid and depth encoding."""
+        return FeatureLayout(self.grid_rows, self.grid_cols, float(self.depth_range))
+
+    def differences(self, other: "Contract") -> list[str]:
+        """The fields in which ``other`` differs from this contract, in field order."""
+        return [f.name for f in dataclasses.fields(self) if getattr(self, f.name) != getattr(other, f.name)]
 
 # The default layout's values, for code and tests about the shipped 5 x 5 policy only; code that
 # reads an observation takes its layout from the camera config (``cfg.camera.layout``).

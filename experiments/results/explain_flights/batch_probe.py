@@ -7,7 +7,7 @@ from xuav_jax.sim.rollout import run_episodes
 print("jax", jax.__version__, jax.config.jax_threefry_partitionable, flush=True)
 cfg = EnvConfig(scene="suburban")
 t = time.perf_counter(); env = make_env(cfg); print("env build", time.perf_counter() - t, flush=True)
-pf, _ = policies.load("sac", None, cfg.camera.layout)
+pf, _ = policies.load("sac", None, cfg.contract)
 jp = jax.jit(pf)
 N = int(sys.argv[1]); want = [int(x) for x in sys.argv[2].split(",")]
 keys = jax.random.split(jax.random.PRNGKey(0), N)

@@ -96,8 +96,8 @@ def run_suite(recs: dict, checkpoint: str, methods: list[str], env_config: EnvCo
                          f"--min-windows {min_windows}: record more episodes (python -m xuav_jax.eval --episodes N)")
     steady = build_windows(recs, steady_windows_per_scene, seed, steady=True) if steady_windows_per_scene else None
     layout = env_config.camera.layout
-    params, _ = load_policy_params(checkpoint, action_size=features.NUM_ACTIONS, layout=layout)
-    policy_fn, desc = load_policy_fn("sac", checkpoint, layout)
+    params, _ = load_policy_params(checkpoint, action_size=features.NUM_ACTIONS, contract=env_config.contract)
+    policy_fn, desc = load_policy_fn("sac", checkpoint, env_config.contract)
     rng = np.random.default_rng(seed)
     m = len(w.win)
 

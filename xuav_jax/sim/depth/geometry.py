@@ -34,9 +34,9 @@ SENSOR_PIXELS = (1242, 2208)
 class CameraConfig:
     """Depth camera settings."""
 
-    fov_h_deg: float = 110.0
+    fov_h_deg: float = features.FOV_H_DEG
     """horizontal field of view (ZED 2), degrees"""
-    fov_v_deg: float = 70.0
+    fov_v_deg: float = features.FOV_V_DEG
     """vertical field of view (ZED 2), degrees"""
     depth_range: float = features.DEPTH_RANGE
     """maximum planar depth in metres; beyond it a cell is vacant (feature 0)"""
@@ -48,7 +48,7 @@ class CameraConfig:
     """image columns per grid column: the rays of the ray cameras, the pixels depth noise perturbs, the explanation's image"""
     rows_per_cell: int = 3
     """image rows per grid row: the rays of the ray cameras, the pixels depth noise perturbs, the explanation's image"""
-    forward_offset: float = 0.2
+    forward_offset: float = features.FORWARD_OFFSET
     """camera position ahead of the UAV's centre along its heading, metres"""
     grid_cell: float = 10.0
     """cell size of the static culling grid, metres"""
