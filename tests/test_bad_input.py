@@ -401,8 +401,8 @@ def test_trust(argv, message, capsys, files, tmp_path, monkeypatch):
 @pytest.mark.parametrize("argv, message", RELEASE, ids=[" ".join(a) or "(none)" for a, _ in RELEASE])
 def test_release(argv, message, capsys, files, tmp_path, monkeypatch):
     # a row that got through would ship over the package's policy: ship to a scratch one instead
-    monkeypatch.setattr("xuav_jax.release.default_policy", lambda: tmp_path / "shipped" / "suburban_sac.msgpack")
-    assert message in _run("xuav_jax.release", argv, capsys, files, tmp_path, monkeypatch)
+    monkeypatch.setattr("xuav_jax.release.__main__.default_policy", lambda: tmp_path / "shipped" / "suburban_sac.msgpack")
+    assert message in _run("xuav_jax.release.__main__", argv, capsys, files, tmp_path, monkeypatch)
 
 
 def test_a_failed_eval_keeps_the_previous_recording(tmp_path, capsys, files):
@@ -421,7 +421,7 @@ def test_a_failed_eval_keeps_the_previous_recording(tmp_path, capsys, files):
 def test_a_finished_run_ships(tmp_path, files):
     """The run ``release ship`` accepts: its policy and card land whole, mode 0644, and load."""
     from xuav_jax.flight import policy
-    from xuav_jax.release import ship
+    from xuav_jax.release.ship import ship
 
     target = tmp_path / "assets" / "suburban_sac.msgpack"
     (tmp_path / "assets").mkdir()
@@ -437,24 +437,25 @@ def test_a_finished_run_ships(tmp_path, files):
 
 def test_table_writes_its_files_once_the_rows_are_in(tmp_path, monkeypatch, capsys):
     """``release table`` (rows faked): its folder is made after the rows, its files whole and 0644."""
-    from xuav_jax import release
+    from xuav_jax.release import table
+    from xuav_jax.release.__main__ import main
 
     card = tmp_path / "shipped" / "suburban_sac.json"
     card.parent.mkdir()
     card.write_text('{"format": "x"}')
-    monkeypatch.setattr(release, "default_policy", lambda: card.with_suffix(".msgpack"))
+    monkeypatch.setattr(table, "default_policy", lambda: card.with_suffix(".msgpack"))
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "results" / "new"
 
-    def rows(checkpoint, episodes, seed, straight, out_dir, quiet, env):
+    def rows(checkpoint, episodes, seed, straight, out_dir, quiet, log, env):
         assert not out.exists(), "the output folder was made before the work"
         (out_dir / "suburban_committed").mkdir(parents=True)
         (out_dir / "suburban_committed" / "topview.png").write_bytes(b"png")
         return [{"label": "suburban", "policy": "sac", "counts": dict.fromkeys(("success", "crash", "time_limit",
                  "out_of_bounds"), 1), "success_rate": 0.25}]
 
-    monkeypatch.setattr(release, "table_rows", rows)
-    assert release.main(["table", "--out", str(out), "--episodes", "4"]) == 0
+    monkeypatch.setattr(table, "table_rows", rows)
+    assert main(["table", "--out", str(out), "--episodes", "4"]) == 0
     capsys.readouterr()
     assert sorted(p.name for p in out.iterdir()) == ["table.json", "table.md", "topview_suburban.png"]
     assert json.loads(card.read_text())["success_rates"] == {"table suburban": 0.25}
@@ -497,12 +498,12 @@ EXPERIMENTS = [
     ("experiments.bench_report", ["--bogus"], "unrecognized arguments: --bogus (see --help)"),
     ("experiments.bench_report", ["--repeats", "0"], "--repeats must be an integer in [1, 1000]"),
     ("experiments.repro_check", ["--seed", "99999999999999999999999"], "a seed must be an integer in [0, 4294967295]"),
-    ("xuav_jax.release", ["seeds", "--seeds", ""], "--seeds must be distinct integers"),
-    ("xuav_jax.release", ["seeds", "--seeds", "0,0"], "--seeds must be distinct integers"),
-    ("xuav_jax.release", ["seeds", "--seeds", "0-99999999999"], "--seeds must be distinct integers"),
-    ("xuav_jax.release", ["seeds", "--preset", "tpu"], "preset"),
-    ("xuav_jax.release", ["seeds", "--set", "train.total_env_steps=100"], "must exceed train.learning_starts"),
-    ("xuav_jax.release", ["seeds", "--seeds", "0-999", "--runs-dir", "{files}/../seeds_run"], "replay"),
+    ("xuav_jax.release.__main__", ["seeds", "--seeds", ""], "--seeds must be distinct integers"),
+    ("xuav_jax.release.__main__", ["seeds", "--seeds", "0,0"], "--seeds must be distinct integers"),
+    ("xuav_jax.release.__main__", ["seeds", "--seeds", "0-99999999999"], "--seeds must be distinct integers"),
+    ("xuav_jax.release.__main__", ["seeds", "--preset", "tpu"], "preset"),
+    ("xuav_jax.release.__main__", ["seeds", "--set", "train.total_env_steps=100"], "must exceed train.learning_starts"),
+    ("xuav_jax.release.__main__", ["seeds", "--seeds", "0-999", "--runs-dir", "{files}/../seeds_run"], "replay"),
 ]
 
 

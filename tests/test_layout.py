@@ -18,7 +18,8 @@ LEVELS = [
     ("explain", {"explain"}),
     ("report", {"report"}),
     ("interop and deploy", {"interop", "deploy"}),
-    ("commands", {"train", "eval", "release"}),
+    ("release", {"release"}),
+    ("commands", {"train", "eval"}),
 ]
 COMMANDS = {"__main__"}  # a room's command module (python -m xuav_jax.<room>[.<part>]) sits on top
 
@@ -79,6 +80,65 @@ def arrows_pointing_up() -> dict[tuple[str, str], list[str]]:
 def test_at_most_two_arrows_point_up():
     arrows = arrows_pointing_up()
     assert len(arrows) <= 2, "\n".join(f"{a} -> {b}: {', '.join(where)}" for (a, b), where in arrows.items())
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the package modules it imports (at any depth of its code, a function's imports included;
+    ``from xuav_jax.room import module`` is an import of the module, not of the room's ``__init__``)."""
+    modules = {".".join(p.relative_to(ROOT).with_suffix("").parts) for p in ROOT.rglob("*.py")}
+
+    def resolve(name: str) -> str | None:
+        name = name.removeprefix("xuav_jax").lstrip(".")
+        return next((m for m in (name, f"{name}.__init__" if name else "__init__") if m in modules), None)
+
+    graph = {}
+    for path in sorted(ROOT.rglob("*.py")):
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("xuav_jax"):
+                # ``from pkg import mod`` imports mod; ``from mod import name`` imports mod
+                names = [f"{node.module}.{a.name}" if resolve(f"{node.module}.{a.name}") else node.module for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names if a.name.startswith("xuav_jax.")]
+            else:
+                continue
+            targets |= {t for t in map(resolve, names) if t is not None}
+        graph[module] = targets - {module}
+    return graph
+
+
+def test_no_import_cycles():
+    """No chain of imports leads a module back to itself (Tarjan's strongly connected components)."""
+    graph, index, low, stack, cycles = import_graph(), {}, {}, [], []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = [stack.pop()]
+            while component[-1] != v:
+                component.append(stack.pop())
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    assert not cycles, "import cycles:\n" + "\n".join(" <-> ".join(c) for c in cycles)
+
+
+def test_flight_reaches_sac_only_to_load_a_policy():
+    """``flight/`` flies and records: of ``sac/`` it imports only the policy loader, in ``flight/policy.py``."""
+    bad = [f"flight.{m.split('.', 1)[1]} imports {t}" for m, targets in import_graph().items() if m.startswith("flight.")
+           for t in targets if t.startswith("sac.") and not (m == "flight.policy" and t in ("sac.__init__", "sac.checkpoint"))]
+    assert not bad, "\n".join(bad)
 
 
 MAX_LINES = 500

@@ -13,7 +13,7 @@ import pytest
 onnx = pytest.importorskip("onnx")
 ort = pytest.importorskip("onnxruntime")
 
-from xuav_jax import release  # noqa: E402
+from xuav_jax.release import __main__ as release  # noqa: E402
 from xuav_jax.flight.policy import default_policy, digest, numpy_forward  # noqa: E402
 from xuav_jax.sac.checkpoint import load_policy_params  # noqa: E402
 from xuav_jax.sim import features  # noqa: E402
@@ -104,6 +104,6 @@ def test_policy_picks_the_weights(tmp_path, capsys):
 @pytest.mark.slow
 def test_the_package_imports_without_the_interop_packages():
     """``import xuav_jax`` (and the release command, and the interop package) load no gymnasium or onnx."""
-    code = ("import sys, xuav_jax, xuav_jax.release, xuav_jax.interop; "
+    code = ("import sys, xuav_jax, xuav_jax.release.__main__, xuav_jax.interop; "
             "bad = {'gymnasium', 'onnx', 'onnxruntime'} & set(sys.modules); assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -10,7 +10,7 @@ import pytest
 
 from xuav_jax import tree
 from xuav_jax.config import PRESETS
-from xuav_jax.flight.run_seeds_table import RunsError, read_runs
+from xuav_jax.release.runs import RunsError, read_runs
 from xuav_jax.sac import make_trainer
 from xuav_jax.sac.loop import training_flops
 from xuav_jax.sac.toy import PointToTarget

@@ -13,12 +13,11 @@ import math
 import os
 import sys
 import typing
-from pathlib import Path
 from typing import Callable, NamedTuple, Sequence
 
-from xuav_jax import files, tree
+from xuav_jax import tree
 from xuav_jax.errors import UsageError, UserError  # noqa: F401  (UsageError: the commands raise it from here)
-from xuav_jax.files import portable_command, remove_stale_temps, writable_folder  # noqa: F401  (the commands call the last two from here)
+from xuav_jax.files import portable_command, remove_stale_temps, writable_file, writable_folder  # noqa: F401  (the commands call the last three from here)
 from xuav_jax.signals import Stopper
 
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed
@@ -120,23 +119,6 @@ window_size = integer(2, MAX_WINDOW, "--window-size")
 (the action classes compare steps within the window)"""
 positive = integer(1, None, "the value")
 non_negative = integer(0, None, "the value")
-
-
-def writable_file(path, what: str | None = None) -> Path:
-    """``path`` if a file can be written there (its folder by :func:`writable_folder`); creates nothing."""
-    path = Path(path)
-    name = what or str(path)
-    files.check_name(path, name)  # first: stat of an over-long name raises
-    if path.is_dir():
-        raise UsageError(f"cannot write {name}: it is a folder")
-    files.check_replaceable(path, name)
-    try:
-        writable_folder(path.parent, name)
-    except UsageError as e:
-        raise UsageError(str(e).replace("cannot write to ", "cannot write ", 1)) from None
-    if path.exists() and not os.access(path, os.W_OK):
-        raise UsageError(f"cannot write {name}: it is read-only")
-    return path
 
 
 def add_attribution_arguments(parser: argparse.ArgumentParser, attribution, method_default: str | None = "default",

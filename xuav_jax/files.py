@@ -272,6 +272,22 @@ def writable_folder(path, what: str | None = None) -> Path:
     return path
 
 
+def writable_file(path, what: str | None = None) -> Path:
+    """``path`` if a file can be written there (its folder by :func:`writable_folder`); creates nothing."""
+    path = Path(path)
+    name = what or str(path)
+    check_name(path, name)  # first: stat of an over-long name raises
+    if path.is_dir():
+        raise UsageError(f"cannot write {name}: it is a folder")
+    check_replaceable(path, name)
+    try:
+        writable_folder(path.parent, name)
+    except UsageError as e:
+        raise UsageError(str(e).replace("cannot write to ", "cannot write ", 1)) from None
+    if path.exists() and not os.access(path, os.W_OK):
+        raise UsageError(f"cannot write {name}: it is read-only")
+    return path
+
 
 def remove_stale_temps(*outputs) -> None:
     """Remove the temporary files a killed atomic write of ``outputs`` left (``.<name>.*.tmp*``)."""

@@ -1,14 +1,13 @@
-"""A recipe as a distribution over the runs users make: ``make train --seed s`` for each seed,
-every seed's shipped policy on every Table I row.
+"""``release runs``: a recipe as the distribution users get, from the runs ``make train --seed s`` made.
 
-``python -m xuav_jax.release runs runs/cpu-seed0 runs/cpu-seed1 ...`` (:func:`score_runs`)
-reads finished run folders of one recipe (the same config but for ``train.seed``), flies each
-run's ``policy.msgpack`` on the rows of Table I (:data:`xuav_jax.scenes.splits.TABLE_ROWS`),
-100 episodes per row with the episodes of ``python -m xuav_jax.eval`` (seed 0), all seeds in
-one rollout per row, and writes ``<out>.json`` / ``.md`` / ``.png`` in the shape of
-:mod:`xuav_jax.flight.seeds` (per seed, then min / median / mean per row), with each run's
-training wall clock, FLOPs and policy digest.  Nothing here picks a seed: the table reports
-every run given.  Rows already scored for the same policies are kept when it runs again.
+:func:`score_runs` reads finished run folders of one recipe (the same config but for
+``train.seed`` and what a resume may change), flies each run's ``policy.msgpack`` on the rows
+of Table I (:func:`xuav_jax.release.recipe.score_rows`: the env the runs trained in, with its
+camera and grid, each row's scene and layout), all seeds in one rollout per row, and writes
+``<out>.json`` / ``.md`` / ``.png`` in the shape of :mod:`xuav_jax.release.seeds` (per seed,
+then min / median / mean per row), with each run's training wall clock, FLOPs, policy digest
+and ``cut_by_time_budget`` (a run a user's ``--time-budget-s`` cut: the table is incomplete).
+Rows already scored for the same policies are kept when it runs again.
 """
 
 from __future__ import annotations
@@ -16,22 +15,20 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Callable
 
-import jax
-import jax.numpy as jnp
-
+from xuav_jax import config as cfg
 from xuav_jax.errors import UserError
 from xuav_jax.files import atomic_write_bytes, portable
 from xuav_jax.flight.policy import digest
-from xuav_jax.flight.seeds import markdown, plot, summary
-from xuav_jax.sac.checkpoint import load_policy_params
+from xuav_jax.release.recipe import markdown, plot, row_line, score_rows, seed_rows, stacked_policies, summary
 from xuav_jax.sac.run import RESUMABLE
-from xuav_jax.sac.selection import success_rates
 from xuav_jax.scenes.splits import TABLE_ROWS
-from xuav_jax.sim.env import EnvConfig, make_env
-from xuav_jax.sim.features import NUM_ACTIONS, Contract
+from xuav_jax.tree import ConfigError
 
 FORMAT = "xuav_jax.recipe_runs/1"
+TRAINING = "summed over the runs, each its own process"
+"""how the runs' training time was spent, for :func:`xuav_jax.release.recipe.markdown`"""
 
 
 class RunsError(UserError):
@@ -68,25 +65,32 @@ def _without_seed(config: dict) -> dict:
     return {**config, "train": {k: v for k, v in config.get("train", {}).items() if k not in drop}}
 
 
-def score_runs(run_dirs: list[Path], episodes: int, out: Path, command: str, rows=TABLE_ROWS, log=print) -> dict:
-    """Fly every run's policy on ``rows`` (``episodes`` each, eval's episodes); write ``out``.*; return the result."""
+def trained_config(run: dict) -> cfg.Config:
+    """The config tree run ``run`` (of :func:`read_runs`) was trained with; ``RunsError`` if this version cannot read it."""
+    try:
+        return cfg.from_dict(run["config"])
+    except (ConfigError, TypeError) as e:
+        raise RunsError(f"{run['dir'] / 'result.json'} has a config this version cannot read ({e})") from None
+
+
+def score_runs(run_dirs: list[Path], episodes: int, out: Path, command: str, rows=TABLE_ROWS,
+               log: Callable[[str], None] = lambda line: None) -> dict:
+    """Fly every run's policy on ``rows`` (``episodes`` each, eval's episodes) in the env the runs
+    trained in; write ``out``.*; return the result."""
     runs = read_runs(run_dirs)
+    trained = trained_config(runs[0]).env  # one recipe: the same env for every run
     t0 = time.perf_counter()
-    stacked = [load_policy_params(r["dir"] / "policy", action_size=NUM_ACTIONS, contract=Contract())[0] for r in runs]
-    params = jax.tree.map(lambda *x: jnp.stack(x), *stacked)
+    params = stacked_policies([r["dir"] / "policy" for r in runs], trained)
     digests = [digest(r["dir"] / "policy.msgpack") for r in runs]
     previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
     same = previous.get("policy_sha256") == digests and previous.get("episodes") == episodes
     done = {(r["scene"], r["scene_seed"]): r for r in previous.get("row_results", []) if same}
-    keys = jnp.tile(jax.random.split(jax.random.PRNGKey(0), episodes), (len(runs), 1))  # eval's episodes, every seed
-    for scene, scene_seed in rows:
-        if (scene, scene_seed) in done:
-            continue
-        row_env = make_env(EnvConfig(scene=scene, scene_seed=scene_seed))
-        rates = success_rates(row_env, params, episodes, keys)
-        done[(scene, scene_seed)] = {"scene": scene, "scene_seed": scene_seed, "per_seed": rates}
-        log(f"{scene} {scene_seed or 'committed'}: " + " ".join(f"{100 * r['success_rate']:.0f}" for r in rates))
-        result = _write(out, runs, digests, episodes, command, done, t0, final=False)
+
+    def scored(row: dict, done: dict) -> None:
+        log(row_line(row))
+        _write(out, runs, digests, episodes, command, done, t0, final=False)
+
+    done = score_rows(trained, params, episodes, rows, done, on_row=scored)
     return _write(out, runs, digests, episodes, command, done, t0, final=True)
 
 
@@ -102,7 +106,7 @@ def _write(out: Path, runs: list[dict], digests: list[str], episodes: int, comma
                       "validation_curve": res.get("eval_curve"), "training_wall_clock_s": res.get("wall_clock_s"),
                       "process_wall_clock_s": res.get("process_wall_clock_s"), "training_flops": res.get("training_flops"),
                       "updates": res.get("updates"), "env_steps": res.get("env_steps"), "commands": res.get("commands"),
-                      "rows": [{"scene": d["scene"], "scene_seed": d["scene_seed"], **d["per_seed"][i]} for d in done.values()]})
+                      "cut_by_time_budget": res.get("cut_by_time_budget"), "rows": seed_rows(done, i)})
     first = runs[0]["result"]
     result = {"format": FORMAT, "command": command, "preset": "runs", "overrides": [],
               "device": first.get("device"), "machine": first.get("machine"), "episodes": episodes,
@@ -110,11 +114,10 @@ def _write(out: Path, runs: list[dict], digests: list[str], episodes: int, comma
               "total_env_steps": first["config"]["train"]["total_env_steps"],
               "training_wall_clock_s": sum(r["result"].get("wall_clock_s") or 0 for r in runs),
               "scoring_wall_clock_s": round(time.perf_counter() - t0, 1), "checkpoint_bytes": first.get("checkpoint_bytes"),
-              "complete": final and len(done) == len(TABLE_ROWS), "config": first["config"], "seeds": seeds,
-              "summary": summary(seeds), "row_results": list(done.values())}
+              "complete": final and len(done) == len(TABLE_ROWS) and not any(s["cut_by_time_budget"] for s in seeds),
+              "config": first["config"], "seeds": seeds, "summary": summary(seeds), "row_results": list(done.values())}
     atomic_write_bytes(out.with_suffix(".json"), (json.dumps(result, indent=1) + "\n").encode())
     if final:
-        atomic_write_bytes(out.with_suffix(".md"), markdown(result).replace(
-            "(one program)", "(summed over the runs, each its own process)").encode())
+        atomic_write_bytes(out.with_suffix(".md"), markdown(result, TRAINING).encode())
         plot(result, out.with_suffix(".png"))
     return result
