@@ -63,7 +63,8 @@ def files(tmp_path_factory, small_recording):
     (d / "scene_without_obstacles.xml").write_text("<mujoco><worldbody><light/></worldbody></mujoco>")
     (d / "malformed.xml").write_text("<mujoco><worldbody><geom type='box'/></mujoco>")
     for name, image in {"ok": np.full((36, 64), 8.0), "nan": np.full((36, 64), np.nan), "negative": np.full((36, 64), -1.0),
-                        "zero": np.zeros((36, 64)), "mm": np.full((36, 64), 8000, np.uint16)}.items():
+                        "zero": np.zeros((36, 64)), "mm": np.full((36, 64), 8000, np.uint16),
+                        "mm_float": np.full((36, 64), 8000.0), "holes": np.where(np.eye(36, 64) > 0, 0.0, 8.0)}.items():
         np.save(d / f"depth_{name}.npy", image)  # 64 x 36 depth images for python -m xuav_jax.deploy --image
     return d
 
@@ -339,7 +340,16 @@ DEPLOY = [
     (_IMAGE + ["{files}/depth_zero.npy"], "the depth image is all zero"),
     (_IMAGE + ["{files}/missing.npy"], "does not exist"),
     (_IMAGE + ["{files}/good.npz"], "pass a .png (16-bit millimetres, 0 = no data) or a .npy"),
-    (["--image", "{files}/depth_ok.npy", "--goal", "1,2", "--odometry", "0,0,0,3,0"], "is 36 x 64; this camera's is 720 x 1280"),
+    (["--image", "{files}/depth_ok.npy", "--goal", "1,2", "--odometry", "0,0,0,3,0"],
+     "the depth image is 64x36 (width x height) but --resolution 1280x720 (its default): pass --resolution 64x36, and --intrinsics"),
+    (["--image", "{files}/depth_ok.npy", "--goal", "1,2", "--odometry", "0,0,0,3,0", "--resolution", "640x480"],
+     "but --resolution 640x480: pass --resolution 64x36"),
+    (_IMAGE + ["{files}/depth_ok.npy", "--intrinsics", "38,38,31.5,17.5"],
+     "covers 80.2 x 50.7 deg (horizontal x vertical, about its optical axis) but the policy's camera needs 110 x 70 deg"),
+    (_IMAGE + ["{files}/depth_holes.npy"], "pass zeros='no-data' (--zeros no-data)"),
+    (_IMAGE + ["{files}/depth_mm_float.npy"], "looks like millimetres: a pixel reads 8000"),
+    (_IMAGE + ["{files}/depth_mm.npy", "--units", "m"], "units='m' (--units m) is for float images"),
+    (["--replay", "{files}/good.npz", "--zeros", "no-data"], "--units and --zeros describe the file of --image"),
     (["--image", "{files}/depth_ok.npy"], "--image needs --goal"),
     (_IMAGE + ["{files}/depth_ok.npy", "--set", "env.camera.fov_h_deg=100"], "was trained with camera.fov_h_deg 110.0 (here 100.0)"),
     (["--replay", "{files}/good.npz", "--set", "env.camera.depth_range=30"], "was trained with camera.depth_range 20.0"),

@@ -73,8 +73,12 @@ def test_ray_depth_is_converted_to_planar():
     (np.where(np.eye(720, 1280, dtype=bool), np.nan, 5.0).astype(np.float32), "720 NaN pixels"),
     (np.full((720, 1280), -np.inf, np.float32), "negative pixels"),
     (np.zeros((720, 1280), np.float32), "all zero"),
-    (np.full((720, 1280), 4500.0, np.float32), "finite depth of 4500, beyond 1000 m: is it in millimetres"),
-], ids=["shape", "integer", "no-data", "nan", "negative", "zero", "millimetres"])
+    (np.full((720, 1280), 4500.0, np.float32), "looks like millimetres: a pixel reads 4500, a finite depth beyond 1000 m"),
+    (np.where(np.eye(720, 1280, dtype=bool), 0.0, 4500.0).astype(np.float32), "(with zeros='no-data', --zeros no-data, if its 720"),
+    (np.full((720, 1280), 650.0, np.float32), "looks like millimetres: its nearest pixel reads 650, beyond 100 m"),
+    (np.where(np.eye(720, 1280, dtype=bool), 0.0, 5.0).astype(np.float32), "has 720 pixels (0.1%) at exactly 0"),
+], ids=["shape", "integer", "no-data", "nan", "negative", "zero", "millimetres", "millimetres-with-holes",
+        "millimetres-all-within-1m", "holes"])
 def test_bad_images_are_refused(image, message):
     with pytest.raises(DepthImageError, match=None) as e:
         DepthGrid(ZED)(image)
@@ -82,13 +86,36 @@ def test_bad_images_are_refused(image, message):
 
 
 def test_cameras_that_cannot_give_the_grid_are_refused():
-    with pytest.raises(DepthImageError, match="does not cover the camera's horizontal field of view"):
-        DepthGrid(Intrinsics.from_fov(1280, 720, 90.0, 70.0))
     with pytest.raises(DepthImageError, match="too coarse"):
         DepthGrid(Intrinsics.from_fov(6, 720))
     wide = Intrinsics.from_fov(1600, 900, 130.0, 90.0)  # wider than the env's camera: the extra pixels are ignored
     grid = DepthGrid(wide)
     assert grid._cols.start > 0 and grid._rows.start > 0
+
+
+def test_a_narrower_camera_is_refused_with_the_training_command_for_it():
+    """A RealSense-like 640 x 480 at 80 deg (square pixels: 64.4 deg vertically) is refused in degrees:
+    what it covers, what the policy needs, and the train flags of a policy for it, which parse and
+    give a camera this image covers."""
+    from xuav_jax import cli, tree
+    from xuav_jax.config import Config
+    from xuav_jax.train import build_parser
+
+    realsense = Intrinsics.from_fov(640, 480, 80.0, 64.4)
+    with pytest.raises(DepthImageError) as e:
+        DepthGrid(realsense)
+    message = str(e.value)
+    assert "\n" not in message and "covers 80.0 x 64.4 deg" in message and "needs 110 x 70 deg" in message
+    flags = message.split("python -m xuav_jax.train ")[1].split(",")[0].split()
+    assert flags == ["--env.camera.fov_h_deg", "80", "--env.camera.fov_v_deg", "64.4"]
+    camera = cli.configured(build_parser().parse_args(flags), Config()).env.camera
+    assert (camera.fov_h_deg, camera.fov_v_deg) == (80.0, 64.4) and tree.get(Config(), "env.camera.fov_h_deg") == 110.0
+    assert DepthGrid(realsense, camera)._cols == slice(0, 640)
+    off_centre = Intrinsics(640, 480, realsense.fx, realsense.fy, realsense.cx + 20, realsense.cy)  # less on its right
+    with pytest.raises(DepthImageError, match=r"covers 76\.\d x 64\.4 deg"):
+        DepthGrid(off_centre, camera)
+    with pytest.raises(DepthImageError, match="train a policy for this camera with python -m xuav_jax.train --env.camera.fov_v_deg 60,"):
+        DepthGrid(Intrinsics.from_fov(1280, 720, 110.0, 60.0))  # only the narrower side needs a flag
 
 
 def test_a_card_must_match_the_env():
@@ -206,6 +233,69 @@ def test_one_image_on_the_command_line(tmp_path, capsys):
                  "--odometry", "0,0,0,4,0"]) == 0
     out = capsys.readouterr().out
     assert "Depth_33 0.800" in out and "Depth_11 0.000" in out and "command:" in out and "Yaw Rate Action" in out
+    assert main(["--image", str(tmp_path / "d.npy"), "--resolution", "64x36", "--goal", "120,0",
+                 "--odometry", "0,0,0,4,0", "--out", str(tmp_path / "frame.json")]) == 0
+    printed = capsys.readouterr().out
+    frame = json.loads((tmp_path / "frame.json").read_text())
+    assert f"command: {frame['velocity_m_s']:.2f} m/s, {frame['yaw_rate_deg_s']:+.1f} deg/s" in printed
+    assert frame["features"]["Depth_33"] == pytest.approx(0.8) and frame["command"].startswith("python -m xuav_jax.deploy --image")
+    assert frame["explanation"] == printed.splitlines()[2:-1] and "(wrote " in printed.splitlines()[-1]
+
+
+def _held_out_scene() -> np.ndarray:
+    """A 160 x 90 planar depth image in metres (110 x 70 deg): sky (inf) above, a 45 m background,
+    four obstacles of whole millimetres, each many pixels of one depth (a hole or two cannot
+    remove a cell's closest depth)."""
+    metres = np.full((90, 160), 45.0, np.float32)
+    metres[:25] = np.inf
+    for (r0, r1, c0, c1), d in {(30, 70, 70, 95): 3.2, (20, 60, 10, 40): 7.5, (40, 80, 120, 150): 12.25,
+                                (50, 90, 45, 60): 18.0}.items():
+        metres[r0:r1, c0:c1] = d
+    return metres
+
+
+def test_held_out_camera_files_fly_the_same_command_or_are_refused(tmp_path, capsys):
+    """What cameras write, as files: float metres, float millimetres, uint16 millimetres (.npy and
+    16-bit PNG), each without and with no-data holes (0).  Each flies the float-metre image's command,
+    with the flag its refusal names where it is refused; a refusal is one line, exit 2, no command."""
+    from PIL import Image
+
+    from xuav_jax.deploy.__main__ import main
+
+    metres = _held_out_scene()
+    holes = np.random.default_rng(7).uniform(size=metres.shape) < 0.08
+    grid = DepthGrid(Intrinsics.from_fov(160, 90), zeros="no-data")
+    np.testing.assert_array_equal(grid(np.where(holes, 0, metres)), grid(metres))  # the holes lose no closest depth
+    mm = np.where(np.isfinite(metres), np.round(metres * 1000), 0)
+    files = {"m": metres, "m_holes": np.where(holes, 0, metres), "mm": metres * 1000,
+             "mm_holes": np.where(holes, 0, metres * 1000), "u16": mm.astype(np.uint16),
+             "u16_holes": np.where(holes, 0, mm).astype(np.uint16)}
+    for name, image in files.items():
+        np.save(tmp_path / f"{name}.npy", image.astype(image.dtype if image.dtype == np.uint16 else np.float32))
+    for name in ("u16", "u16_holes"):
+        Image.fromarray(files[name]).save(tmp_path / f"{name}.png")
+    base = ["--resolution", "160x90", "--goal", "60,-25", "--odometry", "0,0,0.2,3.5,0.1", "--image"]
+
+    def fly(file: str, *flags: str) -> tuple[int, str, str]:
+        code = main(base + [str(tmp_path / file), *flags])
+        captured = capsys.readouterr()
+        lines = [line for line in captured.out.splitlines() if line.startswith("command:")]
+        return code, lines[0] if lines else "", captured.err.strip()
+
+    code, want, _ = fly("m.npy")
+    assert code == 0 and want.startswith("command: ")
+    refused = {"m_holes.npy": ("at exactly 0", "--zeros no-data"), "mm.npy": ("looks like millimetres", "--units mm"),
+               "mm_holes.npy": ("looks like millimetres", "--zeros no-data")}
+    for file, words in refused.items():
+        code, command, err = fly(file)
+        assert code == 2 and not command and len(err.splitlines()) == 1 and all(w in err for w in words), (file, err)
+    fixed = {"m_holes.npy": ["--zeros", "no-data"], "mm.npy": ["--units", "mm"],
+             "mm_holes.npy": ["--units", "mm", "--zeros", "no-data"], "u16.npy": [], "u16_holes.npy": [],
+             "u16.png": [], "u16_holes.png": []}
+    for file, flags in fixed.items():
+        assert fly(file, *flags)[:2] == (0, want), (file, flags)
+    code, command, err = fly("u16.npy", "--zeros", "obstacle")
+    assert code == 2 and "a 16-bit depth image's 0 means no data" in err
 
 
 def _png(path, metres: np.ndarray) -> np.ndarray:

@@ -26,14 +26,28 @@ either array):
 
 * 16-bit (``uint16``; a 16-bit grayscale PNG or a ``.npy``): millimetres, as the ZED and
   RealSense tools save depth, with 0 = no data, read as nothing within range (:data:`NO_DATA_MM`);
-* float (``float32``/``float64``; a ``.npy``): metres; ``+inf`` reads as nothing within range
-  (ZED's "too far"), 0 as an obstacle at the camera.
+* float (``float32``/``float64``; a ``.npy``): metres (``units="mm"``: millimetres); ``+inf``
+  reads as nothing within range (ZED's "too far").
+
+What a float image's zeros and units mean is decided on the image as a whole, never per cell:
+
+* zeros: a float image with a pixel at exactly 0 is refused unless ``zeros`` says what 0 is:
+  ``"no-data"`` (read as nothing within range, as a 16-bit image's; a millimetre image divided by
+  1000 keeps its no-data zeros) or ``"obstacle"`` (something at the camera).  No depth camera
+  measures 0 m, so a zero is either of the two, and reading the wrong one flies the wrong command.
+* units: a float image taken for metres (``units=None``) whose farthest finite pixel is beyond
+  :data:`MAX_FINITE_DEPTH`, or whose nearest nonzero pixel is beyond :data:`MIN_NEAREST_DEPTH`,
+  looks like millimetres and is refused (``units="mm"`` reads it, ``units="m"`` insists on metres
+  and skips this check).  A millimetre image whose every return lies within 1 m and one within
+  0.1 m would pass for metres: no rule on the image tells the two apart there.
 
 NaN (ZED's "unknown"), negative values (ZED's ``-inf``, "too close"), an all-zero frame, other
-integer types, 8-bit PNGs and a cell whose closest depth is finite and beyond
-:data:`MAX_FINITE_DEPTH` (a float image in millimetres) are refused with one line
-(:class:`DepthImageError`): which value an unknown pixel should take is the flight computer's
-decision, not ours.
+integer types and 8-bit PNGs are refused with one line (:class:`DepthImageError`): which value
+an unknown pixel should take is the flight computer's decision, not ours.
+
+A camera whose image does not cover the env camera's field of view (``env.camera.fov_h_deg x
+fov_v_deg``, 110 x 70 deg by default) is refused by :class:`DepthGrid` in degrees, with the
+``python -m xuav_jax.train`` flags of a policy for that camera.
 
 State features (:func:`state_features`) take the odometry in the env's frame: world ``x, y``
 (metres, ENU), heading ``yaw`` (radians, counter-clockwise from +x), planar speed (m/s) and
@@ -61,8 +75,16 @@ NO_DATA_MM = 0
 """the no-data value of a 16-bit millimetre depth image (ZED, RealSense): nothing within range"""
 IMAGE_SUFFIXES = (".png", ".npy")
 MAX_FINITE_DEPTH = 1000.0
-"""metres: a finite depth beyond this is taken for an image in the wrong units (a ZED 2 reports
+"""metres: a float image with a finite pixel beyond this is taken for millimetres (a ZED 2 reports
 at most 40 m, and ``inf`` beyond)"""
+MIN_NEAREST_DEPTH = 100.0
+"""metres: a float image whose nearest nonzero pixel is beyond this is taken for millimetres (a
+depth camera in millimetres reports at least its minimum range, some 100-300 mm; one in metres
+that sees anything sees the ground or an obstacle well within 100 m)"""
+UNITS = ("m", "mm")
+"""a float image's units (``DepthGrid(units=)``, ``deploy --units``); 16-bit images are millimetres"""
+ZEROS = ("no-data", "obstacle")
+"""what a float image's zeros mean (``DepthGrid(zeros=)``, ``deploy --zeros``); a 16-bit image's are no data"""
 
 
 class DepthImageError(UserError):
@@ -146,6 +168,18 @@ class Intrinsics:
         """The field of view the image spans edge to edge, if centred (degrees)."""
         return (math.degrees(2 * math.atan(self.width / 2 / self.fx)), math.degrees(2 * math.atan(self.height / 2 / self.fy)))
 
+    def edge_slopes(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """How far the image reaches from the optical axis, as slopes of its outer pixel edges:
+        ``(left, right)`` in ``|y / x|`` and ``(top, bottom)`` in ``|z / x|``."""
+        return (((self.cx + 0.5) / self.fx, (self.width - 0.5 - self.cx) / self.fx),
+                ((self.cy + 0.5) / self.fy, (self.height - 0.5 - self.cy) / self.fy))
+
+    def centred_fov_deg(self) -> tuple[float, float]:
+        """The field of view (horizontal, vertical) degrees the image covers about its optical axis:
+        twice the smaller half-angle each way (an off-centre principal point covers less on one side)."""
+        (left, right), (top, bottom) = self.edge_slopes()
+        return math.degrees(2 * math.atan(min(left, right))), math.degrees(2 * math.atan(min(top, bottom)))
+
 
 def _bands(centres: np.ndarray, edges: np.ndarray, what: str, pixel: float) -> tuple[np.ndarray, np.ndarray]:
     """Pixel ranges of the bands between ``edges`` (n + 1,), as ``(first, end)`` (n,) each.
@@ -154,9 +188,9 @@ def _bands(centres: np.ndarray, edges: np.ndarray, what: str, pixel: float) -> t
     centre +- half a ``pixel``.  A band holds every pixel whose footprint meets it: the pixel
     whose footprint holds an edge belongs to both bands, as the exact camera gives a point on a
     cell's edge plane to both cells.  ``DepthImageError`` if the image does not reach the outer
-    edges or a band holds no pixel centre."""
+    edges (:class:`DepthGrid` says so in degrees first) or a band holds no pixel centre."""
     half = 0.5 * pixel
-    if centres[0] + half < edges[0] - 1e-9 or centres[-1] - half > edges[-1] + 1e-9:
+    if centres[0] + half < edges[0] - _SLACK or centres[-1] - half > edges[-1] + _SLACK:
         raise DepthImageError(f"the image does not cover the camera's {what} field of view "
                               f"(slopes {centres[0] + half:+.4f}..{centres[-1] - half:+.4f}, the cells need "
                               f"{edges[0]:+.4f}..{edges[-1]:+.4f})")
@@ -170,21 +204,51 @@ def _bands(centres: np.ndarray, edges: np.ndarray, what: str, pixel: float) -> t
     return first, end
 
 
+_SLACK = 1e-9
+"""slope by which an image edge may fall short of a cell edge (float rounding of ``from_fov``)"""
+
+
+def check_field_of_view(intrinsics: Intrinsics, camera) -> None:
+    """``DepthImageError`` (one line) unless the image covers ``camera``'s field of view
+    (``fov_h_deg x fov_v_deg`` about the optical axis): it names what the policy's camera needs,
+    what this one covers and the ``python -m xuav_jax.train`` flags of a policy for it."""
+    (left, right), (top, bottom) = intrinsics.edge_slopes()
+    need_h, need_v = math.tan(math.radians(camera.fov_h_deg) / 2), math.tan(math.radians(camera.fov_v_deg) / 2)
+    if min(left, right) >= need_h - _SLACK and min(top, bottom) >= need_v - _SLACK:
+        return
+    have_h, have_v = intrinsics.centred_fov_deg()
+    fits = {"fov_h_deg": (camera.fov_h_deg, have_h), "fov_v_deg": (camera.fov_v_deg, have_v)}
+    flags = " ".join(f"--env.camera.{name} {max(math.floor(have * 10 + 1e-6) / 10, 0.1):g}"
+                     for name, (need, have) in fits.items() if have < need - 1e-9)
+    raise DepthImageError(f"this depth camera covers {have_h:.1f} x {have_v:.1f} deg (horizontal x vertical, about its "
+                          f"optical axis) but the policy's camera needs {camera.fov_h_deg:g} x {camera.fov_v_deg:g} deg "
+                          f"(env.camera.fov_h_deg x fov_v_deg): train a policy for this camera with python -m xuav_jax.train "
+                          f"{flags}, then fly it with the same flags and --checkpoint runs/<name>/policy.msgpack")
+
+
 class DepthGrid:
     """Depth image (height, width) -> the depth features (grid_rows * grid_cols,), as the env's camera.
 
     ``intrinsics`` is the image's camera, ``camera`` the env's (:class:`xuav_jax.sim.depth.CameraConfig`:
-    its field of view and range), ``kind`` ``planar`` (z-buffer depth, the default) or ``ray``.
+    its field of view and range), ``kind`` ``planar`` (z-buffer depth, the default) or ``ray``;
+    ``units`` and ``zeros`` what a float image's values and zeros mean (:data:`UNITS`,
+    :data:`ZEROS`; ``None``: metres, and zeros refused; the module docstring).
     The pixel bands are computed once here; a call is ten block minima.
     """
 
-    def __init__(self, intrinsics: Intrinsics, camera=None, kind: str = "planar"):
+    def __init__(self, intrinsics: Intrinsics, camera=None, kind: str = "planar", units: str | None = None,
+                 zeros: str | None = None):
         from xuav_jax.sim import depth
 
         camera = camera or depth.CameraConfig()
         if kind not in KINDS:
             raise DepthImageError(f"depth kind must be one of {', '.join(KINDS)}, got {kind!r}")
-        self.intrinsics, self.camera, self.kind = intrinsics, camera, kind
+        if units not in (None, *UNITS):
+            raise DepthImageError(f"depth units must be one of {', '.join(UNITS)}, got {units!r}")
+        if zeros not in (None, *ZEROS):
+            raise DepthImageError(f"what zeros mean must be one of {', '.join(ZEROS)}, got {zeros!r}")
+        self.intrinsics, self.camera, self.kind, self.units, self.zeros = intrinsics, camera, kind, units, zeros
+        check_field_of_view(intrinsics, camera)
         u_edges, w_edges = depth.image_edges(camera, camera.grid_rows, camera.grid_cols)
         u, w = intrinsics.slopes()
         self.col_bands = _bands(u, u_edges, "horizontal", 1.0 / intrinsics.fx)
@@ -201,16 +265,23 @@ class DepthGrid:
         self._range = np.float32(camera.depth_range)
 
     def validate(self, image) -> np.ndarray:
-        """``image`` as float metres if it is float metres or ``uint16`` millimetres (0 = no data,
-        read as ``inf``) of this camera's shape, without NaN, negative values or all zero; else
-        :class:`DepthImageError` naming what is wrong.  (A cell's closest depth beyond
-        :data:`MAX_FINITE_DEPTH`, a float image in millimetres, is refused by :meth:`closest`.)"""
+        """``image`` as float metres (``inf``: nothing within range) if it is float metres or
+        millimetres (``units``) or ``uint16`` millimetres (0 = no data) of this camera's shape,
+        without NaN, negative values or all zero, with zeros only as ``zeros`` says and units that
+        look like the ones it is read in (decided on the whole image); else :class:`DepthImageError`
+        naming what is wrong and the setting that reads it."""
         image = np.asarray(image)
         shape = (self.intrinsics.height, self.intrinsics.width)
         if image.shape != shape:
             raise DepthImageError(f"the depth image is {' x '.join(map(str, image.shape)) or 'a scalar'}; this camera's "
                                   f"is {shape[0]} x {shape[1]} (height x width)")
         if image.dtype == np.uint16:
+            if self.units == "m":
+                raise DepthImageError("the depth image is 16-bit, which is millimetres (as ZED and RealSense save depth): "
+                                      "units='m' (--units m) is for float images")
+            if self.zeros == "obstacle":
+                raise DepthImageError("a 16-bit depth image's 0 means no data (ZED, RealSense): zeros='obstacle' "
+                                      "(--zeros obstacle) is for float images")
             if not image.any():
                 raise DepthImageError("the 16-bit depth image is all zero (no data anywhere): an empty or invalid frame")
             return millimetres_to_metres(image)
@@ -220,35 +291,62 @@ class DepthGrid:
         lo = image.min()  # NaN propagates
         if np.isnan(lo):
             raise DepthImageError(f"the depth image has {int(np.isnan(image).sum())} NaN pixels; map unknown pixels to a "
-                                  "depth first (inf: nothing seen, 0: too close)")
+                                  "depth first (inf: nothing seen; 0 with zeros='obstacle': too close)")
         if lo < 0:
             raise DepthImageError(f"the depth image has {int((image < 0).sum())} negative pixels (min {lo}); depths are "
-                                  "metres >= 0 (map 'too close' to 0)")
-        if not image.any():
+                                  ">= 0 (map 'too close' to 0 with zeros='obstacle')")
+        hi = image.max()
+        if hi == 0:
             raise DepthImageError("the depth image is all zero: an empty or invalid frame")
+        zero_pixels = int(np.count_nonzero(image == 0)) if lo == 0 else 0
+        if self.units is None:
+            _check_metres(image, lo, hi, zero_pixels if self.zeros is None else 0)
+        if self.units == "mm":
+            image = image.astype(np.float32) / np.float32(1000.0)
+        if zero_pixels and self.zeros is None:
+            raise DepthImageError(f"the float depth image has {zero_pixels:,} pixels ({zero_pixels / image.size:.1%}) at "
+                                  "exactly 0, which no depth camera measures: no data (a millimetre image divided by 1000 "
+                                  "keeps its no-data zeros) or 'too close'? pass zeros='no-data' (--zeros no-data) to read "
+                                  "them as nothing within range, or zeros='obstacle' (--zeros obstacle) as something at "
+                                  "the camera")
+        if zero_pixels and self.zeros == "no-data":
+            image = np.where(image == 0, np.asarray(np.inf, image.dtype), image)
         return image
 
     def closest(self, image) -> np.ndarray:
-        """Closest planar depth per cell (grid_rows, grid_cols), metres (inf where the image holds none), checked
-        (:meth:`validate`, and no finite closest depth beyond :data:`MAX_FINITE_DEPTH`)."""
+        """Closest planar depth per cell (grid_rows, grid_cols), metres (inf where the image holds none), of
+        the image :meth:`validate` reads."""
         image = self.validate(image)
         sub = image[self._rows, self._cols]
         if self._scale is not None:
             sub = sub * self._scale
         rows = np.stack([sub[r].min(axis=0) for r in self._row_slices])  # (5, cols): contiguous row blocks
-        cells = np.stack([rows[:, c].min(axis=1) for c in self._col_slices], axis=1).astype(np.float32)
-        far = np.max(cells, where=np.isfinite(cells), initial=0.0)  # on the cells' minima: one pass fewer
-        if far > MAX_FINITE_DEPTH:
-            raise DepthImageError(f"the depth image has a finite depth of {far:g}, beyond {MAX_FINITE_DEPTH:g} m: "
-                                  "is it in millimetres? pass float metres (inf for no return) or uint16 millimetres "
-                                  "(0 = no data)")
-        return cells
+        return np.stack([rows[:, c].min(axis=1) for c in self._col_slices], axis=1).astype(np.float32)
+
 
     def __call__(self, image) -> np.ndarray:
         """The depth features (grid_rows * grid_cols,) float32, row-major (the env's ``encode_depth``)."""
         closest = self.closest(image).reshape(-1)
         r = self._range
         return np.where(closest <= r, (r - closest) / r, np.float32(0.0)).astype(np.float32)
+
+
+def _check_metres(image: np.ndarray, lo, hi, zero_pixels: int) -> None:
+    """``DepthImageError`` if the float image ``image`` (``lo``/``hi`` its minimum and maximum, NaN
+    and negatives already refused) looks like millimetres taken for metres: a finite pixel beyond
+    :data:`MAX_FINITE_DEPTH` or a nearest nonzero pixel beyond :data:`MIN_NEAREST_DEPTH`."""
+    far = hi if np.isfinite(hi) else np.max(image, where=np.isfinite(image), initial=0.0)
+    near = lo if lo > 0 else np.min(image, where=image > 0, initial=np.inf)
+    if far > MAX_FINITE_DEPTH:
+        why = f"a pixel reads {far:g}, a finite depth beyond {MAX_FINITE_DEPTH:g} m"
+    elif np.isfinite(near) and near > MIN_NEAREST_DEPTH:
+        why = f"its nearest pixel reads {near:g}, beyond {MIN_NEAREST_DEPTH:g} m"
+    else:
+        return
+    zeros = (f" (with zeros='no-data', --zeros no-data, if its {zero_pixels:,} zero pixels mean no data)"
+             if zero_pixels else "")
+    raise DepthImageError(f"the float depth image looks like millimetres: {why}; read it with units='mm' "
+                          f"(--units mm){zeros}, or units='m' (--units m) if it is metres")
 
 
 def _wrap(a):

@@ -13,11 +13,15 @@ Three modes:
   the env's exact camera at every ``--every``-th pose (:mod:`xuav_jax.deploy.check`);
   ``--out FILE.json`` keeps the measurement, with the command that made it.
 * ``--image FILE --goal X,Y --odometry X,Y,YAW,SPEED,YAW_RATE``: one depth image
-  (``--resolution``, ``--kind planar|ray``) -> the features, the command and the explanation of
-  that one frame.  FILE is a 16-bit PNG of millimetres with 0 = no data (read as nothing within
-  range), as ZED and RealSense tools save depth, or a ``.npy`` of float metres (inf = nothing
-  within range) or of uint16 millimetres.  Negative coordinates may follow the flag
-  (``--goal -118,-20``).
+  (``--resolution``, ``--intrinsics``, ``--kind planar|ray``) -> the features, the command and the
+  explanation of that one frame (``--out FILE.json`` keeps them).  FILE is a 16-bit PNG of
+  millimetres with 0 = no data (read as nothing within range), as ZED and RealSense tools save
+  depth, or a ``.npy`` of uint16 millimetres or of float metres (inf = nothing within range).
+  A float image that holds zeros is refused unless ``--zeros no-data`` (nothing within range) or
+  ``--zeros obstacle`` (something at the camera) says what they are; one that looks like
+  millimetres is refused unless ``--units mm`` (or ``--units m``) says what it is.  An image
+  whose size is not ``--resolution`` (default 1280x720) is refused naming the flag.  Negative
+  coordinates may follow the flag (``--goal -118,-20``).
 
 Odometry is in the env's frame: metres, heading and yaw rate counter-clockwise (radians,
 rad/s), planar speed in m/s.  The policy's card must record this env's camera and goal
@@ -36,6 +40,7 @@ from pathlib import Path
 from xuav_jax import cli
 from xuav_jax.files import portable
 from xuav_jax.cli import OneLineParser, UsageError
+from xuav_jax.deploy import UNITS, ZEROS
 from xuav_jax.explain import attribution
 from xuav_jax.explain.attribution import DEFAULT_METHOD
 from xuav_jax.scenes.layout import WORKSPACE_HALF
@@ -49,6 +54,8 @@ POSITION_BOUND = 2 * WORKSPACE_HALF
 ODOMETRY_BOUNDS = ((-POSITION_BOUND, POSITION_BOUND), (-POSITION_BOUND, POSITION_BOUND), (-100.0, 100.0),
                    (0.0, 2 * V_MAX), (-2 * OMEGA_MAX, 2 * OMEGA_MAX))
 """x, y (m), heading (rad), planar speed (m/s: twice the vehicle's 8), yaw rate (rad/s: twice its 80 deg/s)"""
+DEFAULT_RESOLUTION = (1280, 720)
+"""--resolution's default: a ZED 2-like 720p image spanning the env camera's field of view"""
 RATE_BOUNDS = (0.5, 1000.0)
 """--rate in Hz: a frame at least every 2 s, at most 1000 a second"""
 
@@ -87,13 +94,18 @@ def build_parser() -> OneLineParser:
     mode.add_argument("--image", metavar="FILE", help="one depth image to fly on: a 16-bit PNG of millimetres "
                       "(0 = no data: nothing within range, as ZED and RealSense save depth), or a .npy of float metres "
                       "(inf = nothing within range) or uint16 millimetres")
-    p.add_argument("--out", default=None, help="write the figures (--replay, --check) to this JSON file")
-    p.add_argument("--resolution", type=cli.width_height("--resolution", 5, 16384), default=(1280, 720), metavar="WxH",
+    p.add_argument("--out", default=None, help="write the figures (--replay, --check) or the frame (--image) to this JSON file")
+    p.add_argument("--resolution", type=cli.width_height("--resolution", 5, 16384), default=None, metavar="WxH",
                    help="the depth camera's image size (default 1280x720, spanning the env camera's field of view)")
     p.add_argument("--intrinsics", type=_numbers(4, "--intrinsics"), default=None, metavar="FX,FY,CX,CY",
                    help="pinhole intrinsics in pixels (default: a centred camera spanning the env's field of view)")
     p.add_argument("--kind", choices=("planar", "ray"), default="planar",
                    help="--image holds planar (z-buffer, as ZED and MuJoCo give) or ray depth")
+    p.add_argument("--units", choices=UNITS, default=None,
+                   help="--image: a float image's units (default metres; one that looks like millimetres is refused)")
+    p.add_argument("--zeros", choices=ZEROS, default=None,
+                   help="--image: what a float image's zeros mean: no-data (nothing within range, as a 16-bit image's) "
+                        "or obstacle (something at the camera); a float image with zeros is refused without it")
     p.add_argument("--goal", type=_numbers(2, "--goal", ODOMETRY_BOUNDS[:2]), default=None, metavar="X,Y",
                    help=f"--image: the goal (m, each within +-{POSITION_BOUND:g})")
     p.add_argument("--odometry", type=_numbers(5, "--odometry", ODOMETRY_BOUNDS), default=None, metavar="X,Y,YAW,SPEED,YAW_RATE",
@@ -158,17 +170,19 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args) -> int:
     out = cli.writable_file(args.out) if args.out else None
     command = cli.command("xuav_jax.deploy", args)
+    if not args.image and (args.units or args.zeros):
+        raise UsageError("--units and --zeros describe the file of --image (rendered frames are float metres, inf for nothing)")
     if args.check:
         return _check(args, out, command)
     if args.replay:
         return _replay(args, out, command)
-    return _image(args)
+    return _image(args, out, command)
 
 
 def _intrinsics(args, camera):
     from xuav_jax.deploy import Intrinsics
 
-    w, h = args.resolution
+    w, h = args.resolution or DEFAULT_RESOLUTION
     if args.intrinsics:
         fx, fy, cx, cy = args.intrinsics
         if fx <= 0 or fy <= 0:
@@ -360,13 +374,11 @@ def _spread(xs) -> dict:
     return {"median": float(np.median(xs)), "p99": float(np.quantile(xs, 0.99)), "max": float(np.max(xs))}
 
 
-def _image(args) -> int:
-    import numpy as np
-
+def _image(args, out, command: str) -> int:
     from xuav_jax.deploy import DepthGrid, read_depth_image
     from xuav_jax.deploy.pilot import Pilot
     from xuav_jax.explain.attribution import get_method
-    from xuav_jax.sim import features
+    from xuav_jax.flight.policy import digest
 
     if args.goal is None or args.odometry is None:
         raise UsageError("--image needs --goal X,Y and --odometry X,Y,YAW,SPEED,YAW_RATE")
@@ -380,17 +392,38 @@ def _image(args) -> int:
                              f"(all zero), for --method {method.name}")
         reference = _reference(args.reference, None, config.camera.layout)
     image = read_depth_image(args.image)
-    grid = DepthGrid(_intrinsics(args, config.camera), config.camera, args.kind)
-    image = grid.validate(image)  # before the policy loads and compiles
-    policy_fn, _ = _policy(args, config)
+    _check_size(image.shape, args)
+    grid = DepthGrid(_intrinsics(args, config.camera), config.camera, args.kind, args.units, args.zeros)
+    grid.validate(image)  # its refusals before the policy loads and compiles; the pilot reads the file's image
+    policy_fn, path = _policy(args, config)
     pilot = Pilot(policy_fn, grid, reference, method.name, 1, config.goal_distance)
     x, y, yaw, speed, yaw_rate = args.odometry
     frame = pilot(image, args.goal, (x, y), yaw, speed, yaw_rate)
-    print("features: " + ", ".join(f"{n} {v:.3f}" for n, v in zip(config.camera.layout.names, frame.obs)))
+    names = config.camera.layout.names
+    print("features: " + ", ".join(f"{n} {v:.3f}" for n, v in zip(names, frame.obs)))
     print(f"command: {frame.velocity:.2f} m/s, {frame.yaw_rate_deg:+.1f} deg/s (positive = right)")
     for line in frame.explanation.lines:
         print(line)
+    _write(out, {"command": command, "image": portable(args.image), "resolution": [grid.intrinsics.width, grid.intrinsics.height],
+                 "kind": args.kind, "units": args.units, "zeros": args.zeros, "goal": args.goal, "odometry": args.odometry,
+                 "features": {n: float(v) for n, v in zip(names, frame.obs)}, "action": [float(a) for a in frame.action],
+                 "velocity_m_s": frame.velocity, "yaw_rate_deg_s": frame.yaw_rate_deg, "method": method.name,
+                 "explanation": list(frame.explanation.lines), "checkpoint": portable(path), "checkpoint_sha256": digest(path)})
     return 0
+
+
+def _check_size(shape: tuple, args) -> None:
+    """``UsageError`` naming ``--resolution`` (and ``--intrinsics``) unless the image read for
+    ``--image`` is ``--resolution``'s size (``shape`` height x width)."""
+    w, h = args.resolution or DEFAULT_RESOLUTION
+    if len(shape) != 2 or tuple(shape) == (h, w):
+        return  # a wrong rank is the depth image's own refusal
+    said = f"--resolution {w}x{h}" + (" (its default)" if args.resolution is None else "")
+    calibration = "" if args.intrinsics else (
+        ", and --intrinsics FX,FY,CX,CY from the camera's calibration (without them the image is taken to span "
+        "the env camera's field of view)")
+    raise UsageError(f"the depth image is {shape[1]}x{shape[0]} (width x height) but {said}: pass --resolution "
+                     f"{shape[1]}x{shape[0]}{calibration}")
 
 
 if __name__ == "__main__":
