@@ -254,15 +254,16 @@ def test_registered_by_name_with_a_spec_and_one_build_per_config():
 
     env = gymnasium.make(ENV_ID, scene="urban")
     assert env.spec.id == ENV_ID == "xuav_jax/UavNav-v0" and env.spec.kwargs == {"scene": "urban"}
-    nav = env.unwrapped.nav
-    assert nav.config == EnvConfig(scene="urban") and nav is shared_env(EnvConfig(scene="urban"))
+    assert env.spec.max_episode_steps == 500  # Gymnasium's TimeLimit holds the single env's limit (test_interop_trainers)
+    nav = shared_env(EnvConfig(scene="urban"))
+    assert env.unwrapped.nav.tables is nav.tables and env.unwrapped.nav.config.scene == "urban"
     obs, info = env.reset(seed=SEED)
     assert obs.shape == (29,) and info["outcome"] == "running"
     vec = gymnasium.make_vec(ENV_ID, num_envs=3, scene="urban")
     assert isinstance(vec, UavNavVectorEnv) and vec.nav is nav and vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     np.testing.assert_array_equal(vec.reset(seed=[SEED] * 3)[0][0], obs)
     sync = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", scene="urban")
-    assert all(e.unwrapped.nav is nav for e in sync.envs)
+    assert all(e.unwrapped.nav is env.unwrapped.nav for e in sync.envs)
     same = gymnasium.make_vec(ENV_ID, num_envs=2, scene="urban", autoreset_mode=AutoresetMode.SAME_STEP)
     assert same.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP and same.nav is nav
     with pytest.raises(GymnasiumError, match="autoreset_mode must be one of NextStep, SameStep"):

@@ -19,8 +19,17 @@ Spaces (the same for one UAV; the vector env batches them):
 
 Episodes end as the env's do (:data:`xuav_jax.sim.env.OUTCOMES`): ``terminated`` on goal
 reached, crash or out of bounds, ``truncated`` on the time limit (``max_steps``, 500 steps
-= 50 s by default).  ``info["outcome"]`` names how (``"running"`` until the end) and
-``info["step"]`` counts the episode's steps.  Rewards are the paper's eqs. (1)-(5).
+= 50 s by default; ``max_episode_steps=N`` sets it).  ``info["outcome"]`` names how
+(``"running"`` until the end) and ``info["step"]`` counts the episode's steps.  Rewards are the
+paper's eqs. (1)-(5).
+
+Time limit by name: the registered spec's ``max_episode_steps`` is the env's time limit
+(:data:`TIME_LIMIT_STEPS`), and ``max_episode_steps=N`` changes it.  ``gymnasium.make`` hands
+``N`` to Gymnasium's ``TimeLimit`` wrapper alone, so the single env it builds leaves the limit
+to that wrapper (its own is :data:`NO_LIMIT`; the wrapper's truncating step reads
+``info["outcome"] == "running"``, as the env cannot see it); ``gymnasium.make_vec`` passes ``N``
+to :class:`UavNavVectorEnv`, whose own limit it becomes.  An ``EnvConfig`` whose ``max_steps``
+is not the default is refused there: the limit is ``max_episode_steps``.
 
 Seeds reproduce the rollout engine's episodes (:func:`xuav_jax.sim.rollout.run_episodes`):
 
@@ -55,6 +64,7 @@ imports it).  Every env of one config shares one :class:`NavEnv` build (:func:`s
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Any
 
@@ -74,6 +84,12 @@ from xuav_jax.errors import UserError
 from xuav_jax.scenes.layout import SCENE_KINDS
 from xuav_jax.sim import features
 from xuav_jax.sim.env import OUTCOMES, TIME_LIMIT, EnvConfig, NavEnv, make_env
+
+TIME_LIMIT_STEPS = EnvConfig().max_steps
+"""the registered ``max_episode_steps``: the env's default time limit (500 steps = 50 s)"""
+NO_LIMIT = 2**31 - 1
+"""steps: the own time limit of a single env that ``gymnasium.make`` built (Gymnasium's
+``TimeLimit`` wrapper holds the limit there)"""
 
 ENV_ID = "xuav_jax/UavNav-v0"
 """the Gymnasium id this module registers on import: ``gymnasium.make(ENV_ID, scene="urban")``,
@@ -144,6 +160,30 @@ def _nav_env(env=None, scene: str | None = None) -> NavEnv:
     return shared_env(env)
 
 
+@functools.lru_cache(maxsize=16)
+def _with_time_limit(nav: NavEnv, max_steps: int) -> NavEnv:
+    """``nav`` ending its episodes after ``max_steps`` steps, its tables shared (one copy per
+    limit, so its programs compile once)."""
+    if max_steps == nav.config.max_steps:
+        return nav
+    return nav.with_config(dataclasses.replace(nav.config, max_steps=max_steps))
+
+
+def _time_limited(nav: NavEnv, max_episode_steps) -> NavEnv:
+    """``nav`` with time limit ``max_episode_steps`` (None: its own); ``GymnasiumError`` for a
+    bad count or one that contradicts a config's own non-default ``max_steps``."""
+    if max_episode_steps is None:
+        return nav
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) \
+            or not 1 <= max_episode_steps <= NO_LIMIT:
+        raise GymnasiumError(f"max_episode_steps must be an integer in [1, {NO_LIMIT}], got {max_episode_steps!r}")
+    own = nav.config.max_steps
+    if own != TIME_LIMIT_STEPS and own != max_episode_steps:
+        raise GymnasiumError(f"the env config's max_steps is {own} but max_episode_steps is {max_episode_steps}: "
+                             f"the time limit is max_episode_steps here (pass max_episode_steps={own})")
+    return _with_time_limit(nav, int(max_episode_steps))
+
+
 def _render_mode(render_mode) -> None:
     if render_mode is not None:
         raise GymnasiumError(f"render_mode {render_mode!r}: the env renders nothing (python -m xuav_jax.report draws flights)")
@@ -209,15 +249,17 @@ class UavNavEnv(gymnasium.Env):
 
     ``env``: a scene kind (``"suburban"``, ``"urban"``), an :class:`xuav_jax.sim.env.EnvConfig`
     (settings by path: ``tree.replace(EnvConfig(), "max_steps", 300)``) or a built ``NavEnv``
-    (shares its tables and compiled programs).  Seeds and episodes: the
-    module docstring.  Stepping after ``terminated`` or ``truncated`` raises :class:`ResetNeeded`.
+    (shares its tables and compiled programs); ``max_episode_steps`` its time limit (default:
+    the config's ``max_steps``).  Seeds and episodes: the module docstring.  Stepping after
+    ``terminated`` or ``truncated`` raises :class:`ResetNeeded`.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, env: NavEnv | EnvConfig | str | None = None, *, scene: str | None = None, render_mode=None):
+    def __init__(self, env: NavEnv | EnvConfig | str | None = None, *, scene: str | None = None, render_mode=None,
+                 max_episode_steps: int | None = None):
         _render_mode(render_mode)
-        self.nav = _nav_env(env, scene)
+        self.nav = _time_limited(_nav_env(env, scene), max_episode_steps)
         self.observation_space = observation_space(self.nav.layout)
         self.action_space = action_space()
         self._reset_fn, self._step_fn = _single_programs(self.nav)
@@ -266,8 +308,9 @@ class UavNavVectorEnv(VectorEnv):
     """``num_envs`` UAVs of one :class:`xuav_jax.sim.env.NavEnv` as a ``gymnasium.vector.VectorEnv``.
 
     Each ``step`` is one jitted, vmapped program over all sub-envs (numpy in and out);
-    autoreset is ``NEXT_STEP`` (module docstring).  ``env`` as
-    :class:`UavNavEnv`.  ``info["outcome"]`` (N,) names each sub-env's outcome (``"running"``
+    autoreset is ``NEXT_STEP`` (module docstring).  ``env`` and ``max_episode_steps`` as
+    :class:`UavNavEnv` (``gymnasium.make_vec`` passes the spec's); ``spec.max_episode_steps`` is
+    the time limit.  ``info["outcome"]`` (N,) names each sub-env's outcome (``"running"``
     until its episode ends), ``info["step"]`` (N,) its episode's step count; each key has its
     ``_key`` mask (all True), Gymnasium's vector info convention.
     """
@@ -276,7 +319,8 @@ class UavNavVectorEnv(VectorEnv):
     AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 
     def __init__(self, num_envs: int, env: NavEnv | EnvConfig | str | None = None, *, scene: str | None = None,
-                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, render_mode=None):
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, render_mode=None,
+                 max_episode_steps: int | None = None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise GymnasiumError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         try:
@@ -289,7 +333,7 @@ class UavNavVectorEnv(VectorEnv):
         _render_mode(render_mode)
         self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.num_envs = int(num_envs)
-        self.nav = _nav_env(env, scene)
+        self.nav = _time_limited(_nav_env(env, scene), max_episode_steps)
         self.single_observation_space = observation_space(self.nav.layout)
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -297,6 +341,17 @@ class UavNavVectorEnv(VectorEnv):
         self._reset_fn, self._step_fn, self._step_same_fn, self._reset_where_fn = _vector_programs(self.nav)
         self._state = None
         self._autoreset = np.zeros(self.num_envs, np.bool_)
+
+    @property
+    def spec(self):
+        """The spec ``gymnasium.make_vec`` gave (``None`` built by hand), with this env's time limit as
+        ``max_episode_steps``."""
+        spec = self.__dict__.get("_spec")
+        return None if spec is None else dataclasses.replace(spec, max_episode_steps=self.nav.config.max_steps)
+
+    @spec.setter
+    def spec(self, value) -> None:
+        self._spec = value
 
     def _keys(self, seed) -> jax.Array:
         """One reset key per sub-env for ``seed`` (module docstring)."""
@@ -371,6 +426,19 @@ class UavNavVectorEnv(VectorEnv):
         return {"outcome": _OUTCOME_NAMES[outcome], "_outcome": every, "step": step.astype(np.int64), "_step": every.copy()}
 
 
+def made_by_gymnasium(env: NavEnv | EnvConfig | str | None = None, *, scene: str | None = None,
+                      render_mode=None) -> UavNavEnv:
+    """The single env as ``gymnasium.make(ENV_ID, ...)`` builds it: its time limit left to the
+    ``TimeLimit`` wrapper Gymnasium puts around it (``max_episode_steps``, :data:`TIME_LIMIT_STEPS`
+    by default), since Gymnasium hands that count to the wrapper alone."""
+    nav = _nav_env(env, scene)
+    if nav.config.max_steps != TIME_LIMIT_STEPS:
+        raise GymnasiumError(f"the env config's max_steps is {nav.config.max_steps}, but under gymnasium.make the time "
+                             f"limit is max_episode_steps: pass max_episode_steps={nav.config.max_steps}")
+    return UavNavEnv(nav, render_mode=render_mode, max_episode_steps=NO_LIMIT)
+
+
 if ENV_ID not in gymnasium.registry:  # on import, as Gymnasium's own suites register theirs
-    gymnasium.register(ENV_ID, entry_point="xuav_jax.interop.gymnasium:UavNavEnv",
-                       vector_entry_point="xuav_jax.interop.gymnasium:UavNavVectorEnv")
+    gymnasium.register(ENV_ID, entry_point="xuav_jax.interop.gymnasium:made_by_gymnasium",
+                       vector_entry_point="xuav_jax.interop.gymnasium:UavNavVectorEnv",
+                       max_episode_steps=TIME_LIMIT_STEPS)
