@@ -5,7 +5,7 @@ committed suburban scene (Table I's row: ``--episodes`` episodes, seed 0).
 
     python -m experiments.interop_trainers --steps 20000 --out experiments/results/interop_trainers.json
 
-Neither package is a dependency of xuav_jax (``pip install stable-baselines3 skrl``); the script
+Neither package is a dependency of xuav_jax (docs/interop.md gives the CPU-only install lines); the script
 says which one it could not import and runs the other.  The settings are each library's
 defaults but for the step budget, ``learning_starts``/``random_timesteps`` of 1,000 and a
 2 x 256 network (ours).  Writes the JSON after each trainer.
@@ -28,10 +28,12 @@ TRAINERS = ("sb3_sac", "skrl_sac")
 def sb3_sac(steps: int, seed: int):
     """SB3's SAC on ``gymnasium.make("xuav_jax/UavNav-v0")``; the deterministic policy (obs (N, F) -> (N, 2))."""
     import gymnasium
+    import torch
     from stable_baselines3 import SAC
 
     import xuav_jax.interop.gymnasium  # noqa: F401  (registers xuav_jax/UavNav-v0)
 
+    torch.set_num_threads(1)  # the env steps on JAX on the same cores (docs/interop.md)
     env = gymnasium.make("xuav_jax/UavNav-v0", scene="suburban")
     model = SAC("MlpPolicy", env, learning_starts=1000, policy_kwargs={"net_arch": [256, 256]}, seed=seed, verbose=0)
     model.learn(total_timesteps=steps)
@@ -40,7 +42,8 @@ def sb3_sac(steps: int, seed: int):
 
 def skrl_sac(steps: int, seed: int, num_envs: int = 8):
     """skrl's SAC (JAX) on ``gymnasium.make_vec("xuav_jax/UavNav-v0", autoreset_mode="SameStep")``
-    (skrl stores every step as a transition: SAME_STEP has no reset rows); the deterministic policy."""
+    (skrl stores every step as a transition: SAME_STEP has no reset rows), its time-limit rows
+    bootstrapping from their own final observation (``skrl_time_limits``); the deterministic policy."""
     import gymnasium
     from skrl import config
     from skrl.agents.jax.sac import SAC, SAC_CFG
@@ -50,6 +53,7 @@ def skrl_sac(steps: int, seed: int, num_envs: int = 8):
     from skrl.utils.model_instantiators.jax import deterministic_model, gaussian_model
 
     import xuav_jax.interop.gymnasium  # noqa: F401  (registers xuav_jax/UavNav-v0)
+    from xuav_jax.interop.trainers import skrl_time_limits
 
     config.jax.key = seed
     env = wrap_env(gymnasium.make_vec("xuav_jax/UavNav-v0", num_envs=num_envs, scene="suburban", autoreset_mode="SameStep"))
@@ -62,8 +66,9 @@ def skrl_sac(steps: int, seed: int, num_envs: int = 8):
     for m in models.values():
         m.init_state_dict(role="")
     memory = RandomMemory(memory_size=max(steps // num_envs, 1000), num_envs=num_envs)
-    agent = SAC(models=models, memory=memory, observation_space=env.observation_space, action_space=env.action_space,
-                cfg=SAC_CFG(random_timesteps=1000 // num_envs, learning_starts=1000 // num_envs))
+    agent = skrl_time_limits(SAC(models=models, memory=memory, observation_space=env.observation_space,
+                                 action_space=env.action_space,
+                                 cfg=SAC_CFG(random_timesteps=1000 // num_envs, learning_starts=1000 // num_envs)))
     SequentialTrainer(env=env, agents=agent, cfg=SequentialTrainerCfg(timesteps=steps // num_envs, headless=True,
                                                                        disable_progressbar=True)).train()
     policy = models["policy"]
