@@ -87,12 +87,18 @@ def fly(envs: dict, paths: list[Path], episodes: int) -> dict[str, np.ndarray]:
     return out
 
 
-def judge(runs: list[Path], suburban: list[int], urban: list[int], episodes: int, notify=print) -> dict:
+def judge(runs: list[Path], suburban: list[int], urban: list[int], episodes: int, notify=print, done=None, save=None) -> dict:
+    """Every run's checkpoints flown and judged; ``done``: earlier results by run name (kept when
+    their checkpoints are the same), ``save(partial)``: called after each run (a killed job keeps them)."""
     envs = {"suburban": make_env(EnvConfig(scene="suburban"), seeds=suburban).fixed_start(),
             "urban": make_env(EnvConfig(scene="urban"), seeds=urban).fixed_start()}
     out = []
     for run in runs:
         ckpts = _checkpoints(run)
+        earlier = (done or {}).get(portable(run))
+        if earlier and [r["env_steps"] for r in earlier["checkpoints"]] == [s for s, _ in ckpts]:
+            out.append(earlier)
+            continue
         shipped = json.loads((run / "policy.json").read_text())["env_steps"]
         evals = json.loads((run / "evals.json").read_text())
         flown = fly(envs, [p for _, p in ckpts], episodes)
@@ -113,7 +119,9 @@ def judge(runs: list[Path], suburban: list[int], urban: list[int], episodes: int
         notify(f"{run.name}: shipped {shipped:,} ({100 * picked['pooled']:.2f}%: suburban {100 * picked['suburban']:.1f}, urban "
                f"{100 * picked['urban']:.1f}), best {best['env_steps']:,} ({100 * best['pooled']:.2f}%); "
                + ", ".join(f"{r['env_steps'] // 1000}k {100 * r['suburban']:.1f}/{100 * r['urban']:.1f}" for r in rows))
-    return {"runs": out, "rules": {name: _summary([r["rules"][name]["pooled"] for r in out],
+        if save is not None:
+            save({"runs": out, "complete": False})
+    return {"complete": True, "runs": out, "rules": {name: _summary([r["rules"][name]["pooled"] for r in out],
                                                   [r["rules"][name]["pooled"] - r["best_pooled"] for r in out]) for name in RULES},
             "shipped_minus_best_points": {"min": min(r["shipped_minus_best_points"] for r in out),
                                           "median": float(np.median([r["shipped_minus_best_points"] for r in out]))}}
@@ -121,7 +129,7 @@ def judge(runs: list[Path], suburban: list[int], urban: list[int], episodes: int
 
 def _summary(pooled: list[float], gap: list[float]) -> dict:
     return {"pooled_min": min(pooled), "pooled_median": float(np.median(pooled)), "pooled_mean": float(np.mean(pooled)),
-            "minus_best_points_min": round(100 * min(gap), 2), "within_one_point": sum(g >= -0.01 - 1e-12 for g in gap)}
+            "minus_best_points_min": round(100 * min(gap), 2), "within_one_point": sum(g >= -0.01 - 1e-9 for g in gap)}
 
 
 def main(argv=None) -> int:
@@ -139,16 +147,23 @@ def main(argv=None) -> int:
             raise cli.UsageError(f"not a finished run folder (policy.json and evals.json): {', '.join(missing)}")
         if len(set(r.resolve() for r in runs)) < len(runs):
             raise cli.UsageError("a run folder is named twice")
-        result = judge(runs, _layouts(args.suburban, "--suburban"), _layouts(args.urban, "--urban"), args.episodes)
-        se = math.sqrt(2 * 0.98 * 0.02 / (2 * args.episodes))
+        suburban, urban = _layouts(args.suburban, "--suburban"), _layouts(args.urban, "--urban")
+        head = {"command": portable_command("experiments.checkpoint_validation", sys.argv[1:] if argv is None else argv),
+                "suburban_layouts": suburban, "urban_layouts": urban, "episodes_per_scene": args.episodes, "key_salt": KEY_SALT,
+                "difference_standard_error_at_most": math.sqrt(2 * 0.98 * 0.02 / (2 * args.episodes))}
+        out = Path(args.out)
+        previous = json.loads(out.read_text()) if out.is_file() else {}
+        same = all(previous.get(k) == head[k] for k in ("suburban_layouts", "urban_layouts", "episodes_per_scene", "key_salt"))
+        done = {r["run"]: r for r in previous.get("runs", [])} if same else {}
+
+        def save(result):
+            atomic_write_bytes(out, (json.dumps({**head, **result}, indent=2) + "\n").encode())
+
+        result = judge(runs, suburban, urban, args.episodes, done=done, save=save)
         for name, row in result["rules"].items():
             print(f"rule {name}: pooled min {100 * row['pooled_min']:.2f}%, median {100 * row['pooled_median']:.2f}%; "
                   f"{row['within_one_point']}/{len(runs)} runs within one point of their best checkpoint")
-        atomic_write_bytes(args.out, (json.dumps({
-            "command": portable_command("experiments.checkpoint_validation", sys.argv[1:] if argv is None else argv),
-            "suburban_layouts": _layouts(args.suburban, "--suburban"), "urban_layouts": _layouts(args.urban, "--urban"),
-            "episodes_per_scene": args.episodes, "key_salt": KEY_SALT, "difference_standard_error_at_most": se, **result,
-        }, indent=2) + "\n").encode())
+        save(result)
         return 0
 
     return cli.main(run, p, argv)
