@@ -54,8 +54,11 @@ def _layouts(text: str, flag: str) -> list[int]:
     return seeds
 
 
-def _checkpoints(run: Path) -> list[tuple[int, Path]]:
+def _checkpoints(run: Path, shipped_only: bool = False) -> list[tuple[int, Path]]:
     found = sorted((int(p.stem.split("_")[-1]), p) for p in (run / "evaluated").glob("policy_*.msgpack"))
+    if shipped_only:
+        shipped = json.loads((run / "policy.json").read_text())["env_steps"]
+        found = [(step, p) for step, p in found if step == shipped]
     if not found:
         raise cli.UsageError(f"{run}: no evaluated/policy_*.msgpack (a run of a recipe with evaluations during training keeps them)")
     return found
@@ -87,14 +90,15 @@ def fly(envs: dict, paths: list[Path], episodes: int) -> dict[str, np.ndarray]:
     return out
 
 
-def judge(runs: list[Path], suburban: list[int], urban: list[int], episodes: int, notify=print, done=None, save=None) -> dict:
+def judge(runs: list[Path], suburban: list[int], urban: list[int], episodes: int, notify=print, done=None, save=None,
+          shipped_only: bool = False) -> dict:
     """Every run's checkpoints flown and judged; ``done``: earlier results by run name (kept when
     their checkpoints are the same), ``save(partial)``: called after each run (a killed job keeps them)."""
     envs = {"suburban": make_env(EnvConfig(scene="suburban"), seeds=suburban).fixed_start(),
             "urban": make_env(EnvConfig(scene="urban"), seeds=urban).fixed_start()}
     out = []
     for run in runs:
-        ckpts = _checkpoints(run)
+        ckpts = _checkpoints(run, shipped_only)
         earlier = (done or {}).get(portable(run))
         if earlier and [r["env_steps"] for r in earlier["checkpoints"]] == [s for s, _ in ckpts]:
             out.append(earlier)
@@ -112,7 +116,7 @@ def judge(runs: list[Path], suburban: list[int], urban: list[int], episodes: int
         best = max(rows, key=lambda r: (r["pooled"], r["env_steps"]))
         picked = by_step[shipped]
         rules = {name: {"env_steps": rule(evals), **{k: by_step[rule(evals)][k] for k in ("suburban", "urban", "pooled")}}
-                 for name, rule in RULES.items()}
+                 for name, rule in RULES.items() if rule(evals) in by_step}
         out.append({"run": portable(run), "checkpoints": rows, "shipped_env_steps": shipped, "best_env_steps": best["env_steps"],
                     "shipped_pooled": picked["pooled"], "best_pooled": best["pooled"],
                     "shipped_minus_best_points": round(100 * (picked["pooled"] - best["pooled"]), 2), "rules": rules})
@@ -121,8 +125,11 @@ def judge(runs: list[Path], suburban: list[int], urban: list[int], episodes: int
                + ", ".join(f"{r['env_steps'] // 1000}k {100 * r['suburban']:.1f}/{100 * r['urban']:.1f}" for r in rows))
         if save is not None:
             save({"runs": out, "complete": False})
-    return {"complete": True, "runs": out, "rules": {name: _summary([r["rules"][name]["pooled"] for r in out],
-                                                  [r["rules"][name]["pooled"] - r["best_pooled"] for r in out]) for name in RULES},
+    return {"complete": True, "runs": out, "shipped": _summary([r["shipped_pooled"] for r in out],
+                                                                [r["shipped_pooled"] - r["best_pooled"] for r in out]),
+            "rules": {name: _summary([r["rules"][name]["pooled"] for r in out],
+                                     [r["rules"][name]["pooled"] - r["best_pooled"] for r in out])
+                      for name in RULES if all(name in r["rules"] for r in out)},
             "shipped_minus_best_points": {"min": min(r["shipped_minus_best_points"] for r in out),
                                           "median": float(np.median([r["shipped_minus_best_points"] for r in out]))}}
 
@@ -138,6 +145,7 @@ def main(argv=None) -> int:
     p.add_argument("--suburban", default="9-16", help="suburban validation layouts (default 9-16)")
     p.add_argument("--urban", default="4-11", help="urban validation layouts (default 4-11)")
     p.add_argument("--episodes", type=cli.positive, default=1000, help="episodes per scene kind and checkpoint (default 1000)")
+    p.add_argument("--shipped-only", action="store_true", help="fly each run's shipped policy only (a recipe comparison)")
     p.add_argument("--out", default=str(RESULTS / "checkpoint_validation.json"), help="result JSON")
 
     def run(args) -> int:
@@ -150,17 +158,17 @@ def main(argv=None) -> int:
         suburban, urban = _layouts(args.suburban, "--suburban"), _layouts(args.urban, "--urban")
         head = {"command": portable_command("experiments.checkpoint_validation", sys.argv[1:] if argv is None else argv),
                 "suburban_layouts": suburban, "urban_layouts": urban, "episodes_per_scene": args.episodes, "key_salt": KEY_SALT,
-                "difference_standard_error_at_most": math.sqrt(2 * 0.98 * 0.02 / (2 * args.episodes))}
+                "difference_standard_error_at_most": math.sqrt(2 * 0.98 * 0.02 / (2 * args.episodes)), "shipped_only": args.shipped_only}
         out = Path(args.out)
         previous = json.loads(out.read_text()) if out.is_file() else {}
-        same = all(previous.get(k) == head[k] for k in ("suburban_layouts", "urban_layouts", "episodes_per_scene", "key_salt"))
+        same = all(previous.get(k) == head[k] for k in ("suburban_layouts", "urban_layouts", "episodes_per_scene", "key_salt", "shipped_only"))
         done = {r["run"]: r for r in previous.get("runs", [])} if same else {}
 
         def save(result):
             atomic_write_bytes(out, (json.dumps({**head, **result}, indent=2) + "\n").encode())
 
-        result = judge(runs, suburban, urban, args.episodes, done=done, save=save)
-        for name, row in result["rules"].items():
+        result = judge(runs, suburban, urban, args.episodes, done=done, save=save, shipped_only=args.shipped_only)
+        for name, row in {"shipped": result["shipped"], **result["rules"]}.items():
             print(f"rule {name}: pooled min {100 * row['pooled_min']:.2f}%, median {100 * row['pooled_median']:.2f}%; "
                   f"{row['within_one_point']}/{len(runs)} runs within one point of their best checkpoint")
         save(result)
