@@ -33,8 +33,11 @@ ROWS = {"all": TABLE_ROWS, "committed": tuple(r for r in TABLE_ROWS if r[1] is N
 
 def row_config(trained: EnvConfig, scene: str, scene_seed: int | None) -> EnvConfig:
     """The env a Table I row flies for policies trained in ``trained``: that config with the
-    row's scene and layout (one layout, not the training tiles)."""
-    return dataclasses.replace(trained, scene=scene, scene_seed=scene_seed, layouts=1)
+    row's scene and layout (one layout, not the training tiles), in calm air with a noiseless
+    camera as Table I is (a wind recipe's training mixture is its own study: experiments.wind_recipe)."""
+    calm = EnvConfig()
+    return dataclasses.replace(trained, scene=scene, scene_seed=scene_seed, layouts=1, wind=calm.wind,
+                               depth_noise=calm.depth_noise, calm_share=calm.calm_share)
 
 
 def stacked_policies(paths: list[Path], trained: EnvConfig):
