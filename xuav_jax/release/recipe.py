@@ -90,6 +90,28 @@ def summary(seeds: list[dict]) -> list[dict]:
     return out
 
 
+POOLED_BAR = {"suburban": 0.97, "urban": 0.98}
+"""a seed's bar on its 400 episodes per scene pooled (issue 44): a row of 100 near 98% moves 1.4 points by chance alone"""
+
+
+def pooled(seeds: list[dict]) -> list[dict]:
+    """Per scene kind: each seed's rows pooled (all its episodes of that kind), then min / median
+    over the seeds and how many reach :data:`POOLED_BAR`."""
+    out = []
+    for scene in ("suburban", "urban"):
+        per_seed = []
+        for s in seeds:
+            rows = [r for r in s["rows"] if r["scene"] == scene]
+            n = sum(sum(r["counts"].values()) for r in rows)
+            if n:
+                per_seed.append({"seed": s["seed"], "success_rate": sum(r["counts"]["success"] for r in rows) / n, "episodes": n})
+        if per_seed:
+            rates = [p["success_rate"] for p in per_seed]
+            out.append({"scene": scene, "min": min(rates), "median": statistics.median(rates), "bar": POOLED_BAR[scene],
+                        "seeds_meeting_bar": sum(r >= POOLED_BAR[scene] - 1e-9 for r in rates), "per_seed": per_seed})
+    return out
+
+
 def markdown(result: dict, training: str) -> str:
     """The seeds table of ``result``: a row per seed (one cut by a wall-clock budget marked
     incomplete, and why below the table), then min / median / mean and how many seeds meet the
@@ -109,6 +131,11 @@ def markdown(result: dict, training: str) -> str:
     for key in ("min", "median", "mean"):
         lines.append(f"| **{key}** | " + " | ".join(f"{100 * r[key]:.1f}" for r in result["summary"]) + " | | |")
     lines.append("| meets the paper | " + " | ".join(f"{r['seeds_meeting_paper']}/{r['seeds']}" for r in result["summary"]) + " | | |")
+    for p in result.get("pooled") or pooled(result["seeds"]):
+        lines += ["", f"{p['scene']}, each seed's {p['per_seed'][0]['episodes']} episodes pooled: "
+                  + ", ".join(f"seed {q['seed']} {100 * q['success_rate']:.2f}%" for q in p["per_seed"])
+                  + f"; min {100 * p['min']:.2f}%, median {100 * p['median']:.2f}%; {p['seeds_meeting_bar']}/{len(p['per_seed'])} "
+                  f"seeds reach {100 * p['bar']:.0f}%."]
     cut = [f"Seed {s['seed']}: {s['cut_by_time_budget']}." for s in result["seeds"] if s.get("cut_by_time_budget")]
     return "\n".join(lines + ([""] + cut if cut else [])) + "\n"
 

@@ -21,7 +21,7 @@ from xuav_jax import config as cfg
 from xuav_jax.errors import UserError
 from xuav_jax.files import atomic_write_bytes, portable
 from xuav_jax.flight.policy import digest
-from xuav_jax.release.recipe import markdown, plot, row_line, score_rows, seed_rows, stacked_policies, summary
+from xuav_jax.release.recipe import markdown, plot, pooled, row_line, score_rows, seed_rows, stacked_policies, summary
 from xuav_jax.sac.run import RESUMABLE
 from xuav_jax.scenes.splits import TABLE_ROWS
 from xuav_jax.tree import ConfigError
@@ -115,7 +115,7 @@ def _write(out: Path, runs: list[dict], digests: list[str], episodes: int, comma
               "training_wall_clock_s": sum(r["result"].get("wall_clock_s") or 0 for r in runs),
               "scoring_wall_clock_s": round(time.perf_counter() - t0, 1), "checkpoint_bytes": first.get("checkpoint_bytes"),
               "complete": final and len(done) == len(TABLE_ROWS) and not any(s["cut_by_time_budget"] for s in seeds),
-              "config": first["config"], "seeds": seeds, "summary": summary(seeds), "row_results": list(done.values())}
+              "config": first["config"], "seeds": seeds, "summary": summary(seeds), "pooled": pooled(seeds), "row_results": list(done.values())}
     atomic_write_bytes(out.with_suffix(".json"), (json.dumps(result, indent=1) + "\n").encode())
     if final:
         atomic_write_bytes(out.with_suffix(".md"), markdown(result, TRAINING).encode())

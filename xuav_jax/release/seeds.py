@@ -24,7 +24,7 @@ import jax
 
 from xuav_jax import tree
 from xuav_jax.files import atomic_write_bytes, locate
-from xuav_jax.release.recipe import markdown, plot, row_line, score_rows, seed_rows, stacked_policies, summary
+from xuav_jax.release.recipe import markdown, plot, pooled, row_line, score_rows, seed_rows, stacked_policies, summary
 from xuav_jax.sac.run import Run
 from xuav_jax.scenes.splits import TABLE_ROWS
 
@@ -89,7 +89,7 @@ def _write(out: Path, preset, overrides, seeds, episodes, command, config, train
               "total_env_steps": config.train.total_env_steps, "checkpoint_bytes": trained.get("checkpoint_bytes"),
               "cut_by_time_budget": cut,
               "complete": final and len(done) == len(TABLE_ROWS) and not cut and trained["env_steps"] >= config.train.total_env_steps,
-              "config": tree.to_dict(config), "seeds": rows_by_seed, "summary": summary(rows_by_seed),
+              "config": tree.to_dict(config), "seeds": rows_by_seed, "summary": summary(rows_by_seed), "pooled": pooled(rows_by_seed),
               "row_results": list(done.values())}
     atomic_write_bytes(out.with_suffix(".json"), (json.dumps(result, indent=1) + "\n").encode())
     if final:
