@@ -271,6 +271,26 @@ def test_registered_by_name_with_a_spec_and_one_build_per_config():
         UavNavEnv(scene="mars")
 
 
+@pytest.mark.parametrize("make", ["gymnasium.make", "make_env", "make_env seeds"])
+def test_too_many_layouts_are_refused_before_any_build(make):
+    """The library checks the layout bound (``make_env``), not only the command line: 100000
+    layouts is a one-line ``ConfigError`` at once, not a build that never ends."""
+    import time
+
+    from xuav_jax.interop.gymnasium import ENV_ID
+    from xuav_jax.sim.env import EnvConfig, make_env
+    from xuav_jax.tree import ConfigError
+
+    make = {"gymnasium.make": lambda: gymnasium.make(ENV_ID, env=EnvConfig(layouts=100000)),
+            "make_env": lambda: make_env(EnvConfig(layouts=100000)),
+            "make_env seeds": lambda: make_env("urban", seeds=range(100, 165))}[make]
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError) as e:
+        make()
+    assert "\n" not in str(e.value) and ("layouts must be <= 64" in str(e.value) or "tiles 1..64" in str(e.value))
+    assert time.perf_counter() - t0 < 5.0
+
+
 def test_a_missing_extra_is_one_line_naming_it(monkeypatch):
     import importlib
     import sys

@@ -355,20 +355,26 @@ def make_env(config: EnvConfig | str = "suburban", *, path: str | None = None, s
 
     ``path``: an MJCF file instead of the scene kind's layout; ``seeds``: these generated layouts
     tiled (e.g. the validation layouts), instead of ``scene_seed`` and ``layouts``.  Raises
-    :class:`SceneError` for a scene that cannot be used, ``tree.ConfigError`` for bad values.
+    :class:`SceneError` for a scene that cannot be used, ``tree.ConfigError`` for bad values
+    (``config``'s checks, ``seeds`` beyond :data:`MAX_LAYOUTS`), before any scene is built.
     """
     if isinstance(config, str):
         if path is None and config not in SCENE_KINDS:
             raise SceneError(f"unknown scene {config!r}; valid scenes: {', '.join(SCENE_KINDS)}")
         config = EnvConfig(scene=config if config in SCENE_KINDS else "suburban")
-    if config.layouts < 1:
-        raise SceneError(f"layouts must be >= 1, got {config.layouts}")
+    if not isinstance(config, EnvConfig):
+        raise tree.ConfigError(f"make_env takes an EnvConfig or a scene kind, got {type(config).__name__}")
+    tree.validate(config)
+    if seeds is not None:
+        seeds = list(seeds)
+        if not 1 <= len(seeds) <= MAX_LAYOUTS:
+            raise tree.ConfigError(f"seeds: {len(seeds)} layouts; an env tiles 1..{MAX_LAYOUTS}")
     if seeds is None and config.layouts > 1:
         seeds = [config.scene_seed or 0] + [TRAINING_LAYOUT_SEED + i for i in range(config.layouts - 1)]
     if seeds is not None:
         if path is not None:
             raise SceneError("several layouts need a scene kind, not an MJCF file")
         model, centres = load_tiled_model(config.scene, seeds)
-        return NavEnv(model, config, scene_name=f"{config.scene} x{len(list(seeds))}", centres=centres)
+        return NavEnv(model, config, scene_name=f"{config.scene} x{len(seeds)}", centres=centres)
     model = load_model(config.scene, config.scene_seed, path)
     return NavEnv(model, config, scene_name=config.scene if path is None else Path(path).stem)
