@@ -57,7 +57,7 @@ def test_a_resume_drops_the_abandoned_tensorboard_points(tmp_path):
         w.add_scalar("x", float(step), step)
     w.close()
     (events,) = tmp_path.glob("events.out.tfevents.*")
-    assert truncate_events(events, 25) == 2
+    assert truncate_events(events, 25) == (2, None)
 
     def steps(data):
         out, i = [], 0
@@ -69,4 +69,4 @@ def test_a_resume_drops_the_abandoned_tensorboard_points(tmp_path):
         return out
 
     assert steps(events.read_bytes()) == [10, 20]
-    assert truncate_events(events, 25) == 0
+    assert truncate_events(events, 25) == (0, None)

@@ -138,27 +138,91 @@ def test_a_flipped_byte_refuses_resume_in_one_line(tmp_path, capsys):
     assert len(err) == 1 and "SHA-256" in err[0] and "previous checkpoint" in err[0], err
 
 
-@pytest.mark.parametrize("damage, kept", [(b"0,1,2,3,garbage\xff\xfe\n", 2), (b"\x00\x01\x02", 2), (b"", 2)])
-def test_a_damaged_progress_csv_is_cut_back_to_its_whole_rows(tmp_path, damage, kept):
+TRACES = ["checkpoint.msgpack", "checkpoint.previous.msgpack", "progress.csv", "events.out.tfevents.1.host", "result.json",
+          "policy.msgpack", "policy.json", "best_policy.msgpack", "evals.json", "config.json", "evaluated/policy_0000080.json",
+          "seed-3/result.json", "progress.csv.damaged-1"]
+
+
+@pytest.mark.parametrize("trace", TRACES)
+def test_a_fresh_run_refuses_any_trace_of_an_earlier_run(tmp_path, capsys, trace):
+    """Any file of a run (either checkpoint, the logs, the result, a policy) makes a fresh start
+    refuse in one line naming --resume or another --name, and leaves every file as it was."""
+    from xuav_jax import train
+
+    run = tmp_path / "runs" / "run"
+    (run / trace).parent.mkdir(parents=True)
+    (run / trace).write_bytes(b"an earlier run's file")
+    assert train.main([*TOY, "--runs-dir", str(run.parent), "--name", "run", "--train.total_env_steps", "80"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "choose another --name" in err[0] and trace.split("/")[0] in err[0], err
+    if trace == ckpt.CHECKPOINT:
+        assert "already holds a run" in err[0] and "pass --resume" in err[0]
+    else:
+        assert "holds files of an earlier run" in err[0]
+    assert sorted(str(p.relative_to(run)) for p in run.rglob("*")) == sorted({trace, *[str(q) for q in Path(trace).parents][:-1]})
+    assert (run / trace).read_bytes() == b"an earlier run's file"
+
+
+def test_a_folder_that_lost_its_checkpoint_offers_the_previous_one(tmp_path, capsys):
+    """The issue's case: ``checkpoint.msgpack`` gone, the previous checkpoint and the logs there: a
+    fresh run would destroy them; it is refused, and the refusal offers the previous checkpoint."""
+    from xuav_jax import train
+
+    run = tmp_path / "run"
+    run.mkdir()
+    _toy_checkpoints(run)
+    (run / "progress.csv").write_bytes(b"rows\n")
+    (run / ckpt.CHECKPOINT).unlink()
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    for resume in ([], ["--resume"]):
+        assert train.main([*TOY, "--runs-dir", str(tmp_path), "--name", "run", *resume]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"mv {run / 'checkpoint.previous.msgpack'} {run / ckpt.CHECKPOINT}" in err[0], err
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
+
+
+def test_a_run_that_may_resume_or_start_refuses_traces_without_a_checkpoint(tmp_path):
+    """``resume=None`` (``release seeds``): a checkpoint is resumed, an empty folder started, and a
+    folder with a run's files but no checkpoint refused."""
+    from tests.test_train_cli import CONFIG
+    from xuav_jax.sac.run import Run
+
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "result.json").write_text("{}")
+    with pytest.raises(RunError, match="holds files of an earlier run .result.json. but no checkpoint.msgpack"):
+        Run(tmp_path, "run").train(CONFIG, env_name="toy", resume=None)
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["result.json"]
+
+
+def _row(step: int) -> str:
+    from xuav_jax.sac.run_folder import CSV_FIELDS
+
+    return ",".join(str(step if f in ("iteration", "env_steps") else 0.5 if f == "success_rate" else 0) for f in CSV_FIELDS)
+
+
+@pytest.mark.parametrize("damage, damaged", [
+    (b"0,1,2,3,garbage\xff\xfe\n", [4]),  # stray bytes on a line of their own: damage, kept aside on resume
+    (b"\x00\x01\x02", [4]),  # not the start of a row: damage
+    (_row(3).encode()[:25], []),  # the start of a row, cut: a write a kill interrupted
+    (b"", []),
+])
+def test_a_damaged_progress_csv_reads_its_whole_rows_and_names_its_damaged_lines(tmp_path, damage, damaged):
     from tests.test_train_cli import CONFIG
     from xuav_jax.sac.run_folder import CSV_FIELDS, RunFolder
 
     folder = RunFolder(tmp_path, True, CONFIG, "toy", 2, 1)
-    good = ",".join(CSV_FIELDS) + "\r\n" + "".join(
-        ",".join(str(i if f in ("iteration", "env_steps") else 0.5 if f == "success_rate" else 0) for f in CSV_FIELDS) + "\r\n"
-        for i in (1, 2))
+    good = ",".join(CSV_FIELDS) + "\r\n" + "".join(_row(i) + "\r\n" for i in (1, 2))
     (tmp_path / "progress.csv").write_bytes(good.encode() + damage)
-    rows = folder._read_csv()
-    assert [int(r["env_steps"]) for r in rows] == [1, 2][:kept]
+    rows, found = folder._read_csv()
+    assert [int(r["env_steps"]) for r in rows] == [1, 2] and found == damaged
 
 
-def test_a_progress_csv_of_another_header_is_refused_in_one_line(tmp_path):
+def test_a_progress_csv_of_another_header_reads_no_row(tmp_path):
     from tests.test_train_cli import CONFIG
     from xuav_jax.sac.run_folder import RunFolder
 
     (tmp_path / "progress.csv").write_bytes(b"\x89PNG\r\n\x1a\n binary")
-    with pytest.raises(RunError, match="progress.csv is damaged or of another version"):
-        RunFolder(tmp_path, True, CONFIG, "toy", 2, 1)._read_csv()
+    assert RunFolder(tmp_path, True, CONFIG, "toy", 2, 1)._read_csv() == ([], None)
 
 
 WRITER = textwrap.dedent("""
@@ -221,7 +285,8 @@ def test_a_full_disk_is_found_before_training(tmp_path, monkeypatch, capsys):
 @pytest.mark.parametrize("make, message", [
     (lambda p: os.mkfifo(p), "not a regular file"),
     (lambda p: p.mkdir(), "it is a folder"),
-    (lambda p: os.symlink(p.parent / "nowhere", p), "a link to nothing"),
+    (lambda p: os.symlink(p.parent / "nowhere", p), "it is a symbolic link"),
+    (lambda p: (p.with_name("real").write_bytes(b"real"), os.symlink(p.with_name("real"), p)), "it is a symbolic link"),
 ])
 def test_writers_replace_only_regular_files(tmp_path, make, message):
     target = tmp_path / "target"
@@ -229,6 +294,7 @@ def test_writers_replace_only_regular_files(tmp_path, make, message):
     with pytest.raises(files.OutputError, match=message):
         files.atomic_write_bytes(target, b"data")
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    assert not (tmp_path / "real").exists() or (tmp_path / "real").read_bytes() == b"real"
 
 
 def test_device_nodes_are_never_replaced():

@@ -9,16 +9,24 @@ A signal (:mod:`xuav_jax.signals`) waits for the write in progress, so no temp f
 a SIGKILL between the write and the replace leaves one, which each command removes on its
 next start.  The writer makes the target's missing folders (and removes them again if the
 write fails), refuses to replace anything but a regular file (a device node, a folder, a
-dangling link), and turns what the file system refuses (a full disk, a name longer than it
+symbolic link), and turns what the file system refuses (a full disk, a name longer than it
 allows, a read-only folder) into an :class:`OutputError`: one line.
+
+No writer writes through a symbolic link.  The atomic writer works in its folder through a
+file descriptor (every name below ``within``, the folder a caller confines it to, opened with
+``O_NOFOLLOW``), creates its temp file with ``O_EXCL | O_NOFOLLOW`` and renames it over the
+target, which replaces a name and never writes a file elsewhere; :func:`open_regular` opens a
+file a writer appends to (a log, a lock) with ``O_NOFOLLOW`` and checks that what it opened is
+a regular file.
 """
 
 from __future__ import annotations
 
 import contextlib
-import glob
 import errno
+import glob
 import os
+import secrets
 import shutil
 import stat
 import tempfile
@@ -60,19 +68,60 @@ def check_name(path: str | os.PathLike, what: str | None = None) -> Path:
     return path
 
 
+def _kind(mode: int) -> str | None:
+    """What a file of ``mode`` is, in words, where a writer must not replace it (None: a regular file)."""
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISLNK(mode):
+        return "a symbolic link; nothing is written or read through one (remove it, or name the file it points to)"
+    if stat.S_ISDIR(mode):
+        return "a folder; a writer replaces only regular files"
+    return "not a regular file (a device, pipe or socket); a writer replaces only regular files"
+
+
 def check_replaceable(path: str | os.PathLike, what: str | None = None) -> Path:
-    """``path`` if it is new or a regular file (or a link to one); else ``OutputError``: a writer
-    never replaces a device node, a folder, a socket or a dangling link."""
+    """``path`` if it is new or a regular file; else ``OutputError``: a writer never replaces a
+    device node, a folder, a socket or a symbolic link (whatever it points to)."""
     path = Path(path)
-    if os.path.lexists(path):
-        try:
-            mode = os.stat(path).st_mode
-        except OSError:
-            raise OutputError(f"cannot write {what or path}: it is a link to nothing; remove it or choose another path") from None
-        if not stat.S_ISREG(mode):
-            kind = "a folder" if stat.S_ISDIR(mode) else "not a regular file (a device, pipe or socket)"
-            raise OutputError(f"cannot write {what or path}: it is {kind}; a writer replaces only regular files")
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return path
+    except OSError as e:
+        raise refusal(e, path, what) from None
+    kind = _kind(mode)
+    if kind is not None:
+        raise OutputError(f"cannot write {what or path}: it is {kind}")
     return path
+
+
+def open_regular(path: str | os.PathLike, flags: int, mode: int = 0o666, what: str | None = None) -> int:
+    """A file descriptor of ``path`` opened with ``flags | O_NOFOLLOW | O_CLOEXEC | O_NONBLOCK``
+    (``O_NONBLOCK``: a pipe planted there cannot block the open); ``OutputError`` in one line when
+    ``path`` is a symbolic link, or what was opened is not a regular file, or the file system refuses."""
+    path = Path(path)
+    verb = "read" if flags & os.O_ACCMODE == os.O_RDONLY else "write"
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK, mode)
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            kind = _kind(os.lstat(path).st_mode)
+            if kind is not None:
+                raise OutputError(f"cannot {verb} {what or path}: it is {kind}") from None
+        raise refusal(e, path, what, verb) from None
+    kind = _kind(os.fstat(fd).st_mode)
+    if kind is not None:
+        os.close(fd)
+        raise OutputError(f"cannot {verb} {what or path}: it is {kind}")
+    os.set_blocking(fd, True)
+    return fd
+
+
+def read_regular(path: str | os.PathLike, what: str | None = None) -> bytes:
+    """The bytes of the regular file ``path``, read without following a link (:func:`open_regular`)."""
+    fd = open_regular(path, os.O_RDONLY, what=what)
+    with os.fdopen(fd, "rb") as f:
+        return f.read()
 
 
 def check_free_space(folder: str | os.PathLike, need: int = MIN_FREE_BYTES, what: str | None = None) -> None:
@@ -94,36 +143,39 @@ def _size(n: int) -> str:
     return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n:,} bytes"
 
 
-def refusal(e: OSError, path, what: str | None = None) -> OutputError:
-    """The one line of an ``OSError`` writing ``path``."""
+def refusal(e: OSError, path, what: str | None = None, verb: str = "write") -> OutputError:
+    """The one line of an ``OSError`` writing (``verb``) ``path``."""
     name = what or str(path)
     why = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is used up",
            errno.ENAMETOOLONG: "a name is longer than the file system allows", errno.EROFS: "the file system is read-only",
            errno.EACCES: "permission denied", errno.EPERM: "permission denied"}.get(e.errno, e.strerror or str(e))
-    return OutputError(f"cannot write {name}: {why}")
+    return OutputError(f"cannot {verb} {name}: {why}")
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes, keep_previous: str | os.PathLike | None = None) -> None:
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, keep_previous: str | os.PathLike | None = None,
+                       within: str | os.PathLike | None = None) -> None:
     """Write ``data`` to ``path`` via a fsynced temp file (mode 0o666 & ~umask) and ``os.replace``;
     a SIGINT/SIGTERM/SIGHUP/SIGQUIT during the write stops the command once it is done
-    (:mod:`xuav_jax.signals`).  ``keep_previous``: the file that ``path``'s current content
-    becomes (a hard link, made once the new bytes are on disk; the one before it goes before
-    the write, so the disk holds at most the current file and the new one)."""
+    (:mod:`xuav_jax.signals`).  ``keep_previous``: the file of ``path``'s folder that ``path``'s
+    current content becomes (a hard link, made once the new bytes are on disk; the one before it
+    goes before the write, so the disk holds at most the current file and the new one).
+    ``within``: a folder holding ``path`` (a run folder) below which no name may be a symbolic
+    link (default: the nearest existing folder of ``path``; the target itself is never one)."""
     from xuav_jax import signals
 
     stop = signals.active()
     with stop.lock if stop else contextlib.nullcontext():
-        _write(Path(path), data, None if keep_previous is None else Path(keep_previous))
+        _write(Path(path), data, None if keep_previous is None else Path(keep_previous), within)
 
 
-def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> None:
+def save_figure(fig, path: str | os.PathLike, *, within: str | os.PathLike | None = None, **savefig_kwargs) -> None:
     """A matplotlib figure as a whole file or none: ``fig.savefig`` into memory (the format from
-    ``path``'s suffix), then :func:`atomic_write_bytes`."""
+    ``path``'s suffix), then :func:`atomic_write_bytes` (``within`` as there)."""
     import io
 
     buf = io.BytesIO()
     fig.savefig(buf, format=Path(path).suffix.lstrip(".") or "png", **savefig_kwargs)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue(), within=within)
 
 
 def save_image(image, path: str | os.PathLike) -> None:
@@ -135,44 +187,131 @@ def save_image(image, path: str | os.PathLike) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _write(path: Path, data: bytes, previous: Path | None = None) -> None:
+_FOLDER_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
+
+
+def _open_folder(folder: Path, within: Path | None, target: Path) -> tuple[list[int], list[str], int]:
+    """``(fds, names, made)``: file descriptors of the nearest existing folder of ``within``
+    (default: of ``folder``), reached as named, and of each folder below it down to ``folder``,
+    ``names[i]`` the name of ``fds[i + 1]`` in ``fds[i]``; each opened with ``O_NOFOLLOW`` and
+    made where missing, ``made`` of them (the last ones).  ``OutputError`` for a link or a file
+    on the way."""
+    folder = Path(os.path.abspath(folder))
+    base = _nearest_existing(folder if within is None else Path(within))
+    names = list(folder.relative_to(base).parts)
+    try:
+        fds = [os.open(base, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)]
+    except OSError as e:
+        raise (OutputError(f"cannot write {target}: {base} is not a folder") if e.errno == errno.ENOTDIR
+               else refusal(e, target)) from None
+    made = 0
+    try:
+        for i, name in enumerate(names):
+            try:
+                fds.append(os.open(name, _FOLDER_FLAGS, dir_fd=fds[-1]))
+                continue
+            except FileNotFoundError:
+                pass
+            except OSError as e:
+                where = base.joinpath(*names[:i + 1])
+                with contextlib.suppress(OSError):
+                    if stat.S_ISLNK(os.lstat(name, dir_fd=fds[-1]).st_mode):
+                        raise OutputError(f"cannot write {target}: {where} is a symbolic link; a writer follows none "
+                                          f"inside {base} (remove it)") from None
+                if e.errno == errno.ENOTDIR:
+                    raise OutputError(f"cannot write {target}: {where} is not a folder") from None
+                raise
+            try:
+                os.mkdir(name, dir_fd=fds[-1])
+            except FileExistsError:  # made by another process meanwhile
+                fds.append(os.open(name, _FOLDER_FLAGS, dir_fd=fds[-1]))
+                continue
+            made += 1
+            try:
+                fds.append(os.open(name, _FOLDER_FLAGS, dir_fd=fds[-1]))
+            except BaseException:
+                made -= 1
+                with contextlib.suppress(OSError):
+                    os.rmdir(name, dir_fd=fds[-1])
+                raise
+    except OSError as e:
+        _clean(fds, names, made, None)
+        raise refusal(e, target) from None
+    except BaseException:
+        _clean(fds, names, made, None)
+        raise
+    return fds, names, made
+
+
+def _write(path: Path, data: bytes, previous: Path | None = None, within: str | os.PathLike | None = None) -> None:
     check_name(path)
-    check_replaceable(path)
-    made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
+    if previous is not None and os.path.abspath(previous.parent) != os.path.abspath(path.parent):
+        raise ValueError(f"keep_previous {previous} is not in {path}'s folder")
+    fds, names, made = _open_folder(path.parent, None if within is None else Path(within), path)
     tmp = None
     try:
-        if made:
-            path.parent.mkdir(parents=True)
-        if previous is not None and path.is_file():
-            previous.unlink(missing_ok=True)  # first: a disk holds at most the last file and the new one
-        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
+        for name in (path.name, previous and previous.name):
+            if name:
+                with contextlib.suppress(FileNotFoundError):
+                    kind = _kind(os.stat(name, dir_fd=fds[-1], follow_symlinks=False).st_mode)
+                    if kind is not None:
+                        raise OutputError(f"cannot write {path.parent / name}: it is {kind}")
+        exists = _is_file(path.name, fds[-1])
+        if previous is not None and exists:
+            with contextlib.suppress(FileNotFoundError):  # first: a disk holds at most the last file and the new one
+                os.unlink(previous.name, dir_fd=fds[-1])
+        fd, tmp = _temp_file(path.name, fds[-1])
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        if previous is not None and path.is_file():
+            os.fchmod(f.fileno(), 0o666 & ~_umask())
+        if previous is not None and exists:
             try:
-                os.link(path, previous)
+                os.link(path.name, previous.name, src_dir_fd=fds[-1], dst_dir_fd=fds[-1], follow_symlinks=False)
             except OSError:  # no hard links here: the previous file is moved aside instead
-                os.replace(path, previous)
-        os.replace(tmp, path)
+                os.replace(path.name, previous.name, src_dir_fd=fds[-1], dst_dir_fd=fds[-1])
+        os.replace(tmp, path.name, src_dir_fd=fds[-1], dst_dir_fd=fds[-1])
+        tmp = None
     except OSError as e:
-        _clean(tmp, made)
+        _clean(fds, names, made, tmp)
         raise refusal(e, path) from None
     except BaseException:
-        _clean(tmp, made)
+        _clean(fds, names, made, tmp)
         raise
+    _clean(fds, names, 0, None)
 
 
-def _clean(tmp, made: list[Path]) -> None:
-    """Remove a failed write's temp file and the folders it made (innermost first)."""
+def _is_file(name: str, dir_fd: int) -> bool:
+    try:
+        return stat.S_ISREG(os.stat(name, dir_fd=dir_fd, follow_symlinks=False).st_mode)
+    except FileNotFoundError:
+        return False
+
+
+def _temp_file(name: str, dir_fd: int) -> tuple[int, str]:
+    """A new temp file ``.<name>.XXXXXXXX.tmp`` in the folder ``dir_fd`` (mode 0600, never through a link)."""
+    for _ in range(100):
+        tmp = f"{temp_prefix(name)}{secrets.token_hex(4)}.tmp"
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600,
+                           dir_fd=dir_fd), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no free temp file name")
+
+
+def _clean(fds: list[int], names: list[str], made: int, tmp: str | None) -> None:
+    """Remove a failed write's temp file and the ``made`` folders it made (innermost first); close ``fds``."""
     with contextlib.suppress(OSError):
-        if tmp is not None and os.path.exists(tmp):
-            os.unlink(tmp)
-    for folder in made:
-        with contextlib.suppress(OSError):
-            folder.rmdir()
+        if tmp is not None:
+            os.unlink(tmp, dir_fd=fds[-1])
+    for i in range(len(fds) - 1, 0, -1):
+        os.close(fds[i])
+        if len(fds) - i <= made:
+            with contextlib.suppress(OSError):
+                os.rmdir(names[i - 1], dir_fd=fds[i - 1])
+    os.close(fds[0])
 
 
 # ----------------------------------------------------------------------------- names a result records

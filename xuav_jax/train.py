@@ -167,7 +167,8 @@ def run(args) -> int:
     command = cli.command("xuav_jax.train", args)
     try:
         result = run_.train(config, env_name=env_name, resume=args.resume, mesh=mesh, progress_fn=progress if lead else None,
-                            command=command, before_training=opening)
+                            command=command, before_training=opening,
+                            notify=lambda line: print(f"warning: {line}", file=sys.stderr))
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

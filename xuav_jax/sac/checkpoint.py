@@ -91,18 +91,18 @@ def read_checkpoint(path: Path) -> dict:
     try:
         content = _read_msgpack(path, "checkpoint")
     except CheckpointError as e:
-        raise CheckpointError(f"{e}{_offer(path)}") from None
+        raise CheckpointError(f"{e}{offer_previous(path)}") from None
     if content.get("format") == CHECKPOINT_FORMAT:
         body, digest = content.get("body"), content.get("sha256")
         if not isinstance(body, bytes) or not isinstance(digest, str) or hashlib.sha256(body).hexdigest() != digest:
             raise CheckpointError(f"checkpoint {path} is damaged: its bytes do not match its SHA-256 (a flipped byte or a "
-                                  f"cut copy), so it is not resumed{_offer(path)}")
+                                  f"cut copy), so it is not resumed{offer_previous(path)}")
         try:
             content = {"format": CHECKPOINT_FORMAT, **serialization.msgpack_restore(body)}
         except Exception as e:
-            raise CheckpointError(f"checkpoint {path} is corrupt ({type(e).__name__}){_offer(path)}") from None
+            raise CheckpointError(f"checkpoint {path} is corrupt ({type(e).__name__}){offer_previous(path)}") from None
     elif content.get("format") != UNSIGNED_FORMAT:
-        raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file{_offer(path)}")
+        raise CheckpointError(f"checkpoint {path} is not a {CHECKPOINT_FORMAT} file{offer_previous(path)}")
     _opened.clear()
     if key is not None:
         _opened[key] = content
@@ -114,8 +114,9 @@ def forget_read() -> None:
     _opened.clear()
 
 
-def _offer(path: Path) -> str:
-    """What a refusal of ``path`` offers: the previous checkpoint, if it is whole."""
+def offer_previous(path: Path, then: str = "resume again") -> str:
+    """What a refusal of ``path`` offers: the previous checkpoint, if it is whole (moved over
+    ``path``, and ``then``)."""
     previous = previous_checkpoint(path)
     if path.name.endswith(PREVIOUS_SUFFIX + path.suffix) or not previous.is_file():
         return ""
@@ -124,7 +125,7 @@ def _offer(path: Path) -> str:
     except CheckpointError:
         return f"; the previous checkpoint {previous} is damaged too"
     return (f"; the previous checkpoint {previous} (env step {meta.get('env_steps')}) is whole: "
-            f"mv {previous} {path} and resume again")
+            f"mv {previous} {path} and {then}")
 
 
 def _check_sizes(source: str, meta: dict, obs_size: int | None, action_size: int | None) -> None:
@@ -283,12 +284,15 @@ def check_grid(source: str, card: dict, layout: FeatureLayout) -> None:
             f"{layout.rows}x{layout.cols}")
 
 
-def export_policy(path, policy_params: dict, config, obs_size: int, action_size: int, card: dict | None = None):
+def export_policy(path, policy_params: dict, config, obs_size: int, action_size: int, card: dict | None = None,
+                  within=None):
     """Write ``<path>.msgpack`` (params for ``policy_apply``) and the JSON card ``<path>.json``.
 
     ``policy_params`` is ``Trainer.policy_params(ts)``; ``config`` the run's config tree (its
     camera's depth grid is recorded as ``grid_rows``, ``grid_cols``).
-    ``card`` adds fields to the card (env name, env steps, success rate, ...).  Returns the two paths.
+    ``card`` adds fields to the card (env name, env steps, success rate, ...); ``within``: the
+    folder (a run folder) below which no name may be a symbolic link (``files.atomic_write_bytes``).
+    Returns the two paths.
     """
     msgpack_path, card_path = _policy_paths(path)
     camera = getattr(getattr(config, "env", None), "camera", None)
@@ -317,8 +321,8 @@ def export_policy(path, policy_params: dict, config, obs_size: int, action_size:
         "config": to_dict(config),
         **(card or {}),
     }
-    atomic_write_bytes(msgpack_path, serialization.msgpack_serialize(content))
-    atomic_write_bytes(card_path, (json.dumps(full_card, indent=2) + "\n").encode())
+    atomic_write_bytes(msgpack_path, serialization.msgpack_serialize(content), within=within)
+    atomic_write_bytes(card_path, (json.dumps(full_card, indent=2) + "\n").encode(), within=within)
     return msgpack_path, card_path
 
 

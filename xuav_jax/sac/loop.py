@@ -75,7 +75,7 @@ def _stop_everywhere(stop: bool) -> bool:
 
 def run_training(env, config, run_dir, *, env_name: str, seeds: list[int] | None = None, select_env=None,
                  selection_name: str | None = None, resume: bool = False, mesh=None, progress_fn=None, command: str = "",
-                 claim=None) -> dict:
+                 claim=None, notify=None) -> dict:
     """Train (or continue) the run in ``run_dir`` on ``env`` with ``config`` (the tree); return its result.
 
     ``seeds``: the training seeds, trained together in one program (default: ``train.seed``
@@ -84,13 +84,15 @@ def run_training(env, config, run_dir, *, env_name: str, seeds: list[int] | None
     the paper's start).  ``progress_fn(rows, points)``: called after every call with its CSV
     rows (one per seed) and the evaluation points, if one ran.  ``claim``: the
     :class:`~xuav_jax.sac.run_folder.Claim` of the folder the caller made (:class:`xuav_jax.sac.run.Run`,
-    the front door every command uses, which also checks the recipe and locks the folder).  Raises
+    the front door every command uses, which also checks the recipe and locks the folder).
+    ``notify(line)``: hears what a resume kept aside (damaged logs; default ``warnings.warn``).  Raises
     ``CheckpointError`` for a bad checkpoint on ``resume``, :class:`NonFiniteError`, and
     :class:`Interrupted` on a signal.
     """
     lead, t = jax.process_index() == 0, config.train
     seeds = [t.seed] if seeds is None else [int(s) for s in seeds]
-    folder = RunFolder(run_dir, lead, config, env_name, env.observation_size, env.action_size, seeds, claim=claim)
+    folder = RunFolder(run_dir, lead, config, env_name, env.observation_size, env.action_size, seeds, claim=claim,
+                       notify=notify)
     if resume:  # fail on a wrong checkpoint before compiling anything
         meta = ckpt.read_checkpoint_meta(folder.checkpoint, *folder.sizes)
         if meta.get("seeds", [t.seed]) != seeds:
@@ -204,10 +206,11 @@ def _finish(folder: RunFolder, trainer, ts, eval_env, selector: BestPolicy, conf
             card.update(selection_env=selector.name, selection_success_rate=selector.best_success[i],
                         selection_episodes=selector.episodes)
         seed_dir = folder.seed_dir(i)
-        ckpt.export_policy(seed_dir / "policy", jax.tree.map(lambda x: x[i], params), config, *folder.sizes, card)
+        ckpt.export_policy(seed_dir / "policy", jax.tree.map(lambda x: x[i], params), config, *folder.sizes, card,
+                           within=folder.dir)
         curve = folder.curve(seed)
         plot_curve(curve, seed_dir / "success_vs_time.png", f"{folder.env_name}: {folder.dir.name}" + ("" if len(seeds) == 1 else f", seed {seed}"),
-                   selector.evals[i])
+                   selector.evals[i], within=folder.dir)
         tsi = jax.tree.map(lambda x: np.asarray(x)[i], jax.device_get((ts.iteration, ts.updates)))
         result = {"env": folder.env_name, "seed": seed, "run_dir": portable(seed_dir), "final_success_rate": final and final["success_rate"],
                   "final_eval": final, **run, "iterations": int(tsi[0]), "updates": int(tsi[1]),

@@ -12,9 +12,11 @@ its own preconditions, so no command has to and none can drift from another:
 * the recipe (:func:`preflight`): the config tree's own checks (a budget that never reaches
   ``learning_starts``, a replay smaller than a batch, a network width of 0, ...), the split over
   devices, the replay buffers fitting the device, the disk holding two checkpoints;
-* the folder: writable; not written by another process (:class:`~xuav_jax.sac.run_folder.FolderLock`,
-  held from here to the end, refusals naming the holder); a fresh run only where no run is, a
-  resume only where a whole checkpoint is, and only with the changes :data:`RESUMABLE` allows.
+* the folder: writable; holding no symbolic link; not written by another process
+  (:class:`~xuav_jax.sac.run_folder.FolderLock`, held from here to the end, refusals naming the
+  holder); a fresh run only where no trace of a run is (either checkpoint, the logs, the
+  result, a policy: :func:`~xuav_jax.sac.run_folder.traces`), a resume only where a whole
+  checkpoint is, and only with the changes :data:`RESUMABLE` allows.
 
 Every refusal is a :class:`~xuav_jax.errors.UserError` (one line, exit 2 in a command), raised
 before an env is built or anything compiled.  A run stopped or failed before its first training
@@ -31,7 +33,7 @@ from pathlib import Path
 from xuav_jax import signals, tree
 from xuav_jax.files import NAME_MAX, check_free_space
 from xuav_jax.sac import checkpoint as ckpt
-from xuav_jax.sac.run_folder import FolderLock, RunError
+from xuav_jax.sac.run_folder import FolderLock, RunError, check_no_links, traces
 
 RESUMABLE = ("train.time_budget_s", "train.checkpoint_every_s")
 """the config fields a resume may change: neither changes the policy the run ends with"""
@@ -95,13 +97,17 @@ class Run:
         return self.dir / ckpt.CHECKPOINT
 
     def holds_run(self) -> bool:
-        """Whether the folder holds a checkpoint (a run to resume)."""
-        return self.checkpoint.exists()
+        """Whether the folder holds any trace of a run (:func:`~xuav_jax.sac.run_folder.traces`),
+        which a fresh run would overwrite or mix with its own."""
+        return bool(traces(self.dir))
 
     def stored(self) -> dict:
-        """The checkpoint's metadata (its digest checked); :class:`RunError` when there is none."""
-        if not self.checkpoint.is_file():
-            raise RunError(f"no checkpoint to resume at {self.checkpoint}")
+        """The checkpoint's metadata (its digest checked); :class:`RunError` when there is none, or
+        the folder holds a symbolic link (nothing is read through one either)."""
+        if os.path.isdir(self.dir):
+            check_no_links(self.dir)
+        if not os.path.lexists(self.checkpoint):
+            raise RunError(f"no checkpoint to resume at {self.checkpoint}{ckpt.offer_previous(self.checkpoint)}")
         return ckpt.read_checkpoint_meta(self.checkpoint)
 
     def check_resume(self, config, seeds: list[int]) -> dict:
@@ -119,13 +125,15 @@ class Run:
         return meta
 
     def train(self, config, *, env_name: str | None = None, seeds: list[int] | None = None, resume: bool | None = False,
-              mesh=None, progress_fn=None, command: str = "", before_training=None) -> dict:
+              mesh=None, progress_fn=None, command: str = "", before_training=None, notify=None) -> dict:
         """Check, lock, build the envs and train (:func:`xuav_jax.sac.loop.run_training`); the result.
 
         ``resume``: True continues the folder's run (its checkpoint must be whole and of this
-        recipe), False starts one (the folder must hold none), None does whichever the folder
-        asks for (``release seeds``).  ``before_training(resuming, meta)`` is called once every
-        check has passed, before the envs are built (a command prints its opening line there).
+        recipe), False starts one (the folder must hold no trace of a run), None does whichever
+        the folder asks for (``release seeds``: a checkpoint is resumed, an empty folder started,
+        traces without a checkpoint refused).  ``before_training(resuming, meta)`` is called once
+        every check has passed, before the envs are built (a command prints its opening line
+        there); ``notify(line)`` hears what a resume kept aside (damaged logs).
         """
         from xuav_jax.sac.loop import make_environments, run_training
 
@@ -134,6 +142,7 @@ class Run:
         need = preflight(config, len(seeds), mesh, obs_size=2 if env_name == "toy" else None)
         if self.lead:
             self._check_writable(2 * need)
+            check_no_links(self.dir)
             self.lock.refuse_if_held()
         resuming = self._resuming(resume)
         meta = self.check_resume(config, seeds) if resuming else None
@@ -152,7 +161,7 @@ class Run:
             env, select_env, selection_name = make_environments(env_name, config)
             return run_training(env, config, self.dir, env_name=env_name, seeds=seeds, select_env=select_env,
                                 selection_name=selection_name, resume=resuming, mesh=mesh, progress_fn=progress_fn,
-                                command=command, claim=claim)
+                                command=command, claim=claim, notify=notify)
         except BaseException:
             if claim is not None:
                 claim.discard()  # a no-op once the run holds progress
@@ -163,13 +172,20 @@ class Run:
             self.lock.release()
 
     def _resuming(self, resume: bool | None) -> bool:
-        if resume is None:
-            return self.holds_run()
+        if resume is None and os.path.lexists(self.checkpoint):
+            return True
         if resume:
             self.stored()  # "no checkpoint to resume", or a damaged one, before any work
             return True
-        if self.lead and self.holds_run():
-            raise RunError(f"{self.dir} already holds a run; pass --resume to continue it or choose another --name")
+        found = traces(self.dir) if self.lead else []
+        if found:
+            listed = ", ".join(found[:4]) + (", ..." if len(found) > 4 else "")
+            if os.path.lexists(self.checkpoint):
+                raise RunError(f"{self.dir} already holds a run ({listed}); pass --resume to continue it "
+                               "or choose another --name")
+            raise RunError(f"{self.dir} holds files of an earlier run ({listed}) but no {ckpt.CHECKPOINT}, so a fresh run would "
+                           f"overwrite them and --resume has nothing to continue: choose another --name"
+                           f"{ckpt.offer_previous(self.checkpoint, then='pass --resume')}")
         return False
 
     def _check_writable(self, need: int) -> None:

@@ -19,8 +19,14 @@
 Only the lead process (0) writes.  Temp files of writes a kill interrupted are removed on start.
 A run that fails or is stopped before its first training call ends leaves no folder it made
 (:meth:`RunFolder.discard`, :class:`Claim`); the TensorBoard file is opened with the first point,
-so no run leaves an empty one.  A ``progress.csv`` damaged after its last whole row (a cut write,
-stray bytes) is cut back to that row on resume.
+so no run leaves an empty one.
+
+Nothing is written through a symbolic link: a run folder holding one is refused
+(:func:`check_no_links`), every file is written by ``files.atomic_write_bytes`` confined to the
+folder, and the lock and the logs a run appends to are opened with ``O_NOFOLLOW`` and checked
+to be regular files.  A resume keeps what it cannot read: a ``progress.csv`` row or an events
+record that is damaged (not a write a kill cut short at the end) leaves the file, as it was, in
+``<name>.damaged-<n>`` and one line to ``notify``, and the log goes on with every whole row.
 """
 
 from __future__ import annotations
@@ -28,28 +34,34 @@ from __future__ import annotations
 import contextlib
 import csv
 import fcntl
+import fnmatch
 import io
 import json
 import math
 import os
 import shutil
+import stat
+import warnings
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from xuav_jax import tree
 from xuav_jax.errors import UserError
-from xuav_jax.files import atomic_write_bytes, save_figure
+from xuav_jax.files import atomic_write_bytes, open_regular, read_regular, save_figure
 from xuav_jax.sac import checkpoint as ckpt
 from xuav_jax.sac.checkpoint import CHECKPOINT
+from xuav_jax.sac.run_logs import CSV_FIELDS, EventsFile, keep_aside, read_progress, truncate_events
+
+__all__ = ["CSV_FIELDS", "Claim", "FolderLock", "RunError", "RunFolder", "check_no_links", "plot_curve", "traces",
+           "truncate_events"]
 
 LOCK = ".lock"
 """the lock file's name in a run folder"""
-CSV_FIELDS = (
-    "seed", "iteration", "env_steps", "updates", "wall_clock_s", "steps_per_s", "episodes", "success_rate",
-    "crash_rate", "out_of_bounds_rate", "time_limit_rate", "mean_return", "mean_length", "alpha",
-    "critic_loss", "actor_loss", "alpha_loss", "entropy", "q_mean", "replay_size",
-)  # fmt: skip
+RUN_FILES = (CHECKPOINT, ckpt.previous_checkpoint(CHECKPOINT).name, "config.json", "progress.csv*", "events.out.tf*",
+             "evals.json", "result.json", "policy.*", "best_policy.*", "success_vs_time.png", "evaluated", "seed-*")
+"""the names (``fnmatch`` patterns) a run writes in its folder: any of them is a trace of a run"""
 
 
 def _ratio(num: float, den: float) -> float:
@@ -58,6 +70,27 @@ def _ratio(num: float, den: float) -> float:
 
 class RunError(UserError):
     """A run folder that cannot be used as asked (in use, taken, damaged): one line."""
+
+
+def traces(folder) -> list[str]:
+    """The names in ``folder`` that a run writes (:data:`RUN_FILES`), sorted: what a fresh run
+    there would overwrite or mix with its own.  Empty when the folder does not exist."""
+    try:
+        with os.scandir(folder) as it:
+            names = [e.name for e in it]
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    return sorted(n for n in names if any(fnmatch.fnmatchcase(n, p) for p in RUN_FILES))
+
+
+def check_no_links(folder) -> None:
+    """:class:`RunError` naming the first symbolic link in the run folder ``folder`` (at any depth,
+    none followed): a run writes only its own regular files, never through a link to another."""
+    for root, dirs, names in os.walk(folder):
+        for name in sorted(dirs + names):
+            if os.path.islink(os.path.join(root, name)):
+                raise RunError(f"{os.path.join(root, name)} is a symbolic link: a run writes only its own files inside its "
+                               "folder, never through a link; remove the link (or choose another --name)")
 
 
 class Claim:
@@ -89,7 +122,9 @@ class Claim:
 class FolderLock:
     """One writer per run folder: an exclusive ``fcntl.flock`` on ``<folder>/.lock``, which holds
     the holder's process id.  The kernel releases it when the holder ends (a crash, SIGKILL), so
-    a dead holder never blocks; a live one makes :meth:`acquire` raise :class:`RunError` naming it."""
+    a dead holder never blocks; a live one makes :meth:`acquire` raise :class:`RunError` naming it.
+    The lock file is opened with ``O_NOFOLLOW`` and must be a regular file: a link, a folder or a
+    file the process may not write is refused in one line, and nothing else is ever written."""
 
     def __init__(self, folder):
         self.folder = Path(folder)
@@ -97,10 +132,11 @@ class FolderLock:
         self._fd = None
 
     def holder(self) -> int | None:
-        """The process id holding the lock now, or None (no lock file, or nobody holds it).  Creates nothing."""
+        """The process id holding the lock now, or None (no lock file, one that is not a regular
+        file, or nobody holds it).  Creates nothing."""
         try:
-            fd = os.open(self.path, os.O_RDWR)
-        except OSError:
+            fd = open_regular(self.path, os.O_RDONLY)
+        except UserError:
             return None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -123,7 +159,11 @@ class FolderLock:
         claim = Claim.making(self.folder)
         for _ in range(20):  # the file may be removed under us by a holder discarding its new folder
             self.folder.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+            try:
+                fd = open_regular(self.path, os.O_RDWR | os.O_CREAT, what=f"the lock file {self.path}")
+            except UserError as e:
+                claim.discard()
+                raise RunError(str(e)) from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
@@ -132,12 +172,18 @@ class FolderLock:
                 claim.discard()
                 raise RunError(self._message(pid)) from None
             try:
-                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+                here, opened = os.lstat(self.path), os.fstat(fd)
+                same = (here.st_dev, here.st_ino) == (opened.st_dev, opened.st_ino) and stat.S_ISREG(here.st_mode)
             except OSError:
                 same = False
             if same:
-                os.ftruncate(fd, 0)
-                os.write(fd, f"{os.getpid()}\n".encode())
+                try:
+                    os.ftruncate(fd, 0)
+                    os.write(fd, f"{os.getpid()}\n".encode())
+                except OSError as e:
+                    os.close(fd)
+                    claim.discard()
+                    raise RunError(f"cannot write the lock file {self.path}: {e.strerror or e}") from None
                 self._fd = fd
                 return claim
             os.close(fd)
@@ -168,8 +214,10 @@ class RunFolder:
     """The files of one run; ``lead=False`` makes every write a no-op (other processes)."""
 
     def __init__(self, run_dir, lead: bool, config, env_name: str, obs_size: int, action_size: int,
-                 seeds: list[int] | None = None, claim: Claim | None = None):
+                 seeds: list[int] | None = None, claim: Claim | None = None, notify: Callable[[str], None] | None = None):
         self.dir = Path(run_dir)
+        self.notify = notify
+        """hears, in one line each, what a resume kept aside (damaged logs); None: ``warnings.warn``"""
         self.seeds = [config.train.seed] if seeds is None else list(seeds)
         self.lead = lead
         self.config = config
@@ -197,6 +245,8 @@ class RunFolder:
         """``(carry, wall_clock_s)``: on ``resume`` the checkpoint's ``(ts, env_state, buffer)`` and
         the selector's state, else ``carry`` saved as the first checkpoint.  Opens the CSV and
         TensorBoard logs, cut back to the checkpoint's step."""
+        if os.path.isdir(self.dir):
+            check_no_links(self.dir)
         if resume:  # every process reads the checkpoint (a shared folder)
             ts, meta = ckpt.load_checkpoint(self.checkpoint, carry[0], *self.sizes)
             if meta.get("seeds", [self.config.train.seed]) != self.seeds:
@@ -210,8 +260,11 @@ class RunFolder:
             wall = float(meta.get("wall_clock_s", 0.0))
             self.commands = list(meta.get("commands", []))
             steps = int(meta["env_steps"])
-            self.rows = [r for r in self._read_csv() if int(r["env_steps"]) <= steps]
+            rows, damaged = self._read_csv()
+            self.rows = [r for r in rows if int(r["env_steps"]) <= steps]
             ckpt.forget_read()
+            if (damaged is None or damaged) and self.lead:
+                self._tell(self._keep_csv_aside(damaged, len(self.rows)))
         else:
             wall = 0.0
         self.commands.append(command)
@@ -227,15 +280,39 @@ class RunFolder:
             self.save(carry, selector, wall)
         self._write_csv()
         atomic_write_bytes(self.dir / "config.json",
-                                (json.dumps({"env_name": self.env_name, **tree.to_dict(self.config)}, indent=2) + "\n").encode())
+                           (json.dumps({"env_name": self.env_name, **tree.to_dict(self.config)}, indent=2) + "\n").encode(),
+                           within=self.dir)
         # purge_step drops the events an abandoned run wrote after the checkpoint
         steps = int(np.asarray(carry[0].env_steps).reshape(-1)[0])
         self._purge_step = steps + 1 if resume else None
         if resume:  # and the files themselves lose them, for readers other than TensorBoard
             for events in sorted(self.dir.glob("events.out.tfevents.*")):
-                truncate_events(events, steps + 1)
-        self._csv = (self.dir / "progress.csv").open("a", newline="")
+                _, aside = truncate_events(events, steps + 1, within=self.dir)
+                if aside is not None:
+                    left = "its whole records before the damage stay" if events.exists() else "no record of it was whole"
+                    self._tell(f"{events} is damaged (a record that does not match its CRC): the file as it was is kept "
+                               f"as {aside.name}; {left}")
+        path = self.dir / "progress.csv"
+        self._csv = os.fdopen(open_regular(path, os.O_WRONLY | os.O_APPEND), "a", newline="")
         return carry, wall
+
+    def _tell(self, line: str) -> None:
+        if self.notify is not None:
+            self.notify(line)
+        else:
+            warnings.warn(line, stacklevel=3)
+
+    def _keep_csv_aside(self, damaged: list[int] | None, kept: int) -> str:
+        """Put the damaged ``progress.csv`` aside as it was (``damaged``: its damaged line numbers,
+        None for a header not this version's); the line that says so."""
+        path = self.dir / "progress.csv"
+        aside = keep_aside(path, read_regular(path), self.dir)
+        if damaged is None:
+            return (f"{path}'s header is not this version's (damaged, or another version's log): the file is kept as "
+                    f"{aside.name} and the log starts again at the checkpoint")
+        lines = ", ".join(map(str, damaged[:5])) + (" ..." if len(damaged) > 5 else "")
+        return (f"{path} has {len(damaged)} damaged row{'s' if len(damaged) > 1 else ''} (line {lines}): the file as it was "
+                f"is kept as {aside.name}; the log goes on with its {kept} whole rows up to the checkpoint")
 
     def keep(self) -> None:
         """The run holds progress (its first call has ended): :meth:`discard` leaves the folder from now on."""
@@ -303,9 +380,7 @@ class RunFolder:
         self._csv.flush()
         self.rows.append({k: str(v) for k, v in row.items()})
         if self._tb is None:  # opened with its first point: no empty events file
-            from tensorboardX import SummaryWriter
-
-            self._tb = SummaryWriter(str(self.dir), purge_step=self._purge_step)
+            self._tb = EventsFile(self.dir, purge_step=self._purge_step)
         for k, v in row.items():
             if k not in ("seed", "iteration", "env_steps") and not (isinstance(v, float) and math.isnan(v)):
                 self._tb.add_scalar(prefix + k, v, row["env_steps"])
@@ -315,7 +390,7 @@ class RunFolder:
         """``name`` in the folder, or in seed ``seed_index``'s folder."""
         if self.lead:
             folder = self.dir if seed_index is None else self.seed_dir(seed_index)
-            atomic_write_bytes(folder / name, (json.dumps(payload, indent=1) + "\n").encode())
+            atomic_write_bytes(folder / name, (json.dumps(payload, indent=1) + "\n").encode(), within=self.dir)
 
     def close(self) -> None:
         for f in (self._csv, self._tb):
@@ -331,49 +406,21 @@ class RunFolder:
                 "wall_clock_s": [round(float(r["wall_clock_s"]), 3) for r in keep],
                 "success_rate": [float(r["success_rate"]) for r in keep]}
 
-    def _read_csv(self) -> list[dict]:
-        """The whole rows of ``progress.csv``, up to the first damaged one (a row cut by a kill or
-        a disk, stray bytes): a resume cuts the log back there.  A header that is not this
-        version's is refused (:class:`RunError`), as nothing after it can be read."""
-        path = self.dir / "progress.csv"
-        if not path.is_file():
-            return []
-        lines = path.read_bytes().split(b"\n")
-        try:
-            header = next(csv.reader([lines[0].decode()]))
-        except (UnicodeDecodeError, csv.Error, StopIteration):
-            header = None
-        if header != list(CSV_FIELDS):
-            raise RunError(f"{path} is damaged or of another version (its header is not {','.join(CSV_FIELDS[:3])},...): "
-                           f"move it away to resume with the log restarted from the checkpoint")
-        rows = []
-        for line in lines[1:]:
-            try:
-                values = next(csv.reader([line.decode()]), None)
-            except (UnicodeDecodeError, csv.Error):
-                break
-            if values is None:
-                continue  # an empty line: the end of the file
-            if len(values) != len(CSV_FIELDS):
-                break
-            row = dict(zip(CSV_FIELDS, values))
-            try:
-                int(row["seed"]), int(row["env_steps"]), float(row["wall_clock_s"]), float(row["success_rate"] or "nan")
-            except ValueError:
-                break
-            rows.append(row)
-        return rows
+    def _read_csv(self) -> tuple[list[dict], list[int] | None]:
+        """``(rows, damaged)`` of the folder's ``progress.csv`` (:func:`~xuav_jax.sac.run_logs.read_progress`)."""
+        return read_progress(self.dir / "progress.csv")
 
     def _write_csv(self) -> None:
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
         writer.writeheader()
         writer.writerows(self.rows)
-        atomic_write_bytes(self.dir / "progress.csv", buf.getvalue().encode())
+        atomic_write_bytes(self.dir / "progress.csv", buf.getvalue().encode(), within=self.dir)
 
 
-def plot_curve(curve: dict, path: Path, title: str, evals: list[dict] | None = None) -> None:
-    """Success rate per log point (and its running mean) against wall clock, with the evaluations."""
+def plot_curve(curve: dict, path: Path, title: str, evals: list[dict] | None = None, within=None) -> None:
+    """Success rate per log point (and its running mean) against wall clock, with the evaluations
+    (``within``: the folder below which no name may be a link, ``files.atomic_write_bytes``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -400,31 +447,5 @@ def plot_curve(curve: dict, path: Path, title: str, evals: list[dict] | None = N
     ax.grid(alpha=0.3)
     ax.set_title(title)
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
+    save_figure(fig, path, within=within, dpi=120)
     plt.close(fig)
-
-
-def truncate_events(path: Path, below_step: int) -> int:
-    """Rewrite the TensorBoard events file ``path`` without the events at ``step >= below_step``
-    (what a killed run wrote after the checkpoint a resume starts from); returns how many went.
-    Records are TFRecord frames (length, masked CRC-32C, an ``Event`` proto, masked CRC-32C),
-    copied whole, their CRCs with them."""
-    import struct
-
-    from tensorboardX.proto.event_pb2 import Event
-
-    data, kept, dropped, i = path.read_bytes(), bytearray(), 0, 0
-    while i + 12 <= len(data):
-        (n,) = struct.unpack("<Q", data[i:i + 8])
-        frame = data[i:i + 12 + n + 4]
-        if len(frame) < 12 + n + 4:
-            break  # a record cut by a kill: dropped with what follows
-        event = Event.FromString(frame[12:12 + n])
-        if event.step >= below_step and not event.HasField("file_version"):
-            dropped += 1
-        else:
-            kept += frame
-        i += 12 + n + 4
-    if dropped or i != len(data):
-        atomic_write_bytes(path, bytes(kept))
-    return dropped

@@ -126,7 +126,7 @@ class BestPolicy:
         ckpt.export_policy(self.folder.seed_dir(index) / name, params, self.folder.config, *self.folder.sizes,
                            {"env": self.folder.env_name, "seed": self.seeds[index], "env_steps": env_steps,
                             "selection_success_rate": success_rate, "selection_env": self.name,
-                            "selection_episodes": self.episodes})
+                            "selection_episodes": self.episodes}, within=self.folder.dir)
 
     def seed_best(self, index: int):
         """Seed ``index``'s best params so far (None before the first evaluation)."""
