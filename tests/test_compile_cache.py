@@ -19,16 +19,17 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_the_folder_follows_the_environment(tmp_path):
     home = Path.home()
-    assert folder({}) == home / ".cache" / "xuav_jax" / "jax" / cpu_key()
-    assert folder({"XDG_CACHE_HOME": str(tmp_path)}) == tmp_path / "xuav_jax" / "jax" / cpu_key()
-    assert folder({"XDG_CACHE_HOME": "relative/dir"}) == home / ".cache" / "xuav_jax" / "jax" / cpu_key()  # XDG: absolute only
-    assert folder({"JAX_COMPILATION_CACHE_DIR": str(tmp_path / "j")}) == tmp_path / "j" / cpu_key()
+    sub = f"{cpu_key()}-v{compile_cache.ENTRY_VERSION}"  # per CPU and entry format
+    assert folder({}) == home / ".cache" / "xuav_jax" / "jax" / sub
+    assert folder({"XDG_CACHE_HOME": str(tmp_path)}) == tmp_path / "xuav_jax" / "jax" / sub
+    assert folder({"XDG_CACHE_HOME": "relative/dir"}) == home / ".cache" / "xuav_jax" / "jax" / sub  # XDG: absolute only
+    assert folder({"JAX_COMPILATION_CACHE_DIR": str(tmp_path / "j")}) == tmp_path / "j" / sub
     assert folder({"XUAV_JAX_CACHE_DIR": str(tmp_path / "x"), "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "j"),
-                   "XDG_CACHE_HOME": str(tmp_path)}) == tmp_path / "x" / cpu_key()
+                   "XDG_CACHE_HOME": str(tmp_path)}) == tmp_path / "x" / sub
     for off in ("1", "yes", "true"):
         assert folder({"XUAV_JAX_NO_CACHE": off, "XUAV_JAX_CACHE_DIR": str(tmp_path)}) is None
     for on in ("", "0"):
-        assert folder({"XUAV_JAX_NO_CACHE": on, "XUAV_JAX_CACHE_DIR": str(tmp_path)}) == tmp_path / cpu_key()
+        assert folder({"XUAV_JAX_NO_CACHE": on, "XUAV_JAX_CACHE_DIR": str(tmp_path)}) == tmp_path / sub
     assert cpu_key().startswith("cpu-") and len(cpu_key()) == 16
 
 
@@ -36,8 +37,9 @@ def test_an_entry_is_whole_or_absent(tmp_path, monkeypatch):
     cache = AtomicFileCache(tmp_path)
     assert cache.get("k") is None
     cache.put("k", b"first")
-    cache.put("k", b"second")  # a key's entry is written once (JAX's own cache does the same)
     assert cache.get("k") == b"first"
+    cache.put("k", b"second")  # JAX puts what it compiled: a miss or an entry found damaged, replaced
+    assert cache.get("k") == b"second"
 
     class Killed(BaseException):
         pass
@@ -66,6 +68,7 @@ def test_an_entry_is_whole_or_absent(tmp_path, monkeypatch):
 def test_prune_keeps_the_recently_used(tmp_path):
     cache = AtomicFileCache(tmp_path)
     now = time.time()
+    size = len(compile_cache.entry_bytes(b"x" * 100))
     for i in range(6):
         cache.put(f"e{i}", b"x" * 100)
         os.utime(tmp_path / f"e{i}-cache", (now - 600 + i, now - 600 + i))  # e0 the oldest
@@ -74,9 +77,9 @@ def test_prune_keeps_the_recently_used(tmp_path):
     stale.write_bytes(b"x")
     fresh.write_bytes(b"x")
     os.utime(stale, (now - 2 * compile_cache.STALE_TEMP_S,) * 2)
-    assert prune(tmp_path, max_bytes=10_000) == 600  # under the cap: only the killed writer's temp goes
+    assert prune(tmp_path, max_bytes=10_000) == 6 * size  # under the cap: only the killed writer's temp goes
     assert not stale.exists() and fresh.exists()
-    assert prune(tmp_path, max_bytes=400) == 300  # over it: down to 3/4 of the cap, oldest first
+    assert prune(tmp_path, max_bytes=4 * size) == 3 * size  # over it: down to 3/4 of the cap, oldest first
     assert sorted(p.name for p in tmp_path.glob("*-cache")) == ["e0-cache", "e4-cache", "e5-cache"]
 
 
@@ -124,7 +127,7 @@ def test_every_command_uses_it_and_the_variable_turns_it_off(tmp_path):
     base = dict(os.environ, PYTHONPATH=str(REPO), XUAV_JAX_CACHE_DIR=str(tmp_path / "on"))
     ok = subprocess.run(argv, env=base, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert ok.returncode == 0, ok.stderr
-    assert list((tmp_path / "on" / cpu_key()).glob("*-cache")), "the command's programs are in the folder"
+    assert list(folder({"XUAV_JAX_CACHE_DIR": str(tmp_path / "on")}).glob("*-cache")), "the command's programs are in the folder"
     off = subprocess.run(argv, env=dict(base, XUAV_JAX_CACHE_DIR=str(tmp_path / "off"), XUAV_JAX_NO_CACHE="1"),
                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert off.returncode == 0, off.stderr
