@@ -53,7 +53,7 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
                 + " ".join(f"{100 * p['success_rate']:.1f}" for p in points))
 
     trained = run.train(config, env_name=config.env.scene, seeds=seeds, resume=None, progress_fn=progress, command=command,
-                        before_training=opening)
+                        before_training=opening, notify=lambda line: log(f"warning: {line}"))
     per_seed = trained["per_seed"] if len(seeds) > 1 else [trained]
     train_s = time.perf_counter() - t0
     if trained.get("cut_by_time_budget"):
