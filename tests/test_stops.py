@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parent.parent
 TOY = ["--env", "toy", "--train.num_envs", "8", "--train.iterations_per_call", "10", "--train.replay_capacity", "2000",
        "--train.learning_starts", "64", "--sac.batch_size", "32", "--sac.actor_hidden", "16", "16",
        "--sac.critic_hidden", "16", "16", "--train.total_env_steps", "160", "--train.eval_every_steps", "80",
-       "--train.eval_during_episodes", "4", "--train.eval_episodes", "4"]
+       "--train.eval_during_episodes", "5", "--train.eval_episodes", "4"]
 
 
 @pytest.fixture(scope="module")

@@ -152,12 +152,12 @@ def test_evaluations_during_training_fly_the_selection_env(tmp_path):
     # Training on the toy env, selecting on a variant where every episode succeeds at once:
     # the evaluations (and so the choice of policy) must come from the selection env.
     config = tree.replace(CONFIG, {"train.total_env_steps": 240, "train.eval_every_steps": 80,
-                                   "train.eval_during_episodes": 4})
+                                   "train.eval_during_episodes": 5})
     result = run_training(PointToTarget(), config, tmp_path / "s", env_name="toy", select_env=PointToTarget(tolerance=100.0))
     assert len(result["eval_curve"]["success_rate"]) == 3
     assert all(r == 1.0 for r in result["eval_curve"]["success_rate"])
     card = json.loads((tmp_path / "s" / "policy.json").read_text())
-    assert card["selection_success_rate"] == 1.0 and card["selection_episodes"] == 4
+    assert card["selection_success_rate"] == 1.0 and card["selection_episodes"] == 5
     assert card["env_steps"] == 240  # ties go to the later policy
     assert result["final_success_rate"] is None  # eval_episodes 0: the training env is not evaluated
 
