@@ -2,6 +2,7 @@
 learning-rate decay, the averaged policy, and the table of separately trained runs."""
 
 import json
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -103,3 +104,14 @@ def test_read_runs_refuses_mixed_recipes_and_repeated_seeds(tmp_path):
         read_runs([a, _fake_run(tmp_path / "d", 0, config)])
     with pytest.raises(RunsError, match="no finished run"):
         read_runs([tmp_path / "missing"])
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_the_readme_holds_what_the_result_files_give():
+    """Every figure block of the README is what ``release readme`` makes from its result file."""
+    from xuav_jax.release import pages
+
+    readme = (REPO / "README.md").read_text()
+    assert pages.render(readme, REPO) == readme, "run python -m xuav_jax.release readme"

@@ -5,6 +5,7 @@
     python -m xuav_jax.release seeds --preset cpu --seeds 0-7   # the recipe over seeds, trained in one program
     python -m xuav_jax.release runs runs/cpu-seed0 runs/cpu-seed1   # the same table of make train --seed s runs
     python -m xuav_jax.release export --onnx policy.onnx  # the policy as an ONNX graph (xuav_jax.interop.onnx_export)
+    python -m xuav_jax.release readme                     # the README's figure blocks from results/ (xuav_jax.release.pages)
 
 ``ship`` copies the run's exported policy to ``xuav_jax/assets/policies/suburban_sac.*`` and
 writes its card (:mod:`xuav_jax.release.ship`).  ``table`` evaluates a policy (default: the
@@ -28,7 +29,8 @@ from xuav_jax import config as cfg
 from xuav_jax.flight.policy import default_policy
 from xuav_jax.flight.table import format_table
 from xuav_jax.interop.onnx_export import export
-from xuav_jax.release import runs, seeds
+from xuav_jax.files import atomic_write_bytes
+from xuav_jax.release import pages, runs, seeds
 from xuav_jax.release.recipe import ROWS, markdown
 from xuav_jax.release.ship import ship
 from xuav_jax.release.table import write_table
@@ -76,6 +78,8 @@ def build_parser() -> cli.OneLineParser:
     e = sub.add_parser("export", help="the deterministic policy as an ONNX graph, for runtimes without Python or JAX")
     e.add_argument("--onnx", required=True, metavar="PATH", help="the .onnx file to write")
     e.add_argument("--policy", default=None, metavar="PATH", help="policy .msgpack with its card (default: the shipped one)")
+    m = sub.add_parser("readme", help="rewrite the README's figure blocks from the result files (xuav_jax.release.pages)")
+    m.add_argument("--readme", default="README.md", help="the page (default README.md); the result files are read beside it")
     return p
 
 
@@ -136,7 +140,20 @@ def _export(args) -> int:
     return 0
 
 
-COMMANDS = {"ship": _ship, "table": _table, "seeds": _seeds, "runs": _runs, "export": _export}
+def _readme(args) -> int:
+    path = Path(args.readme)
+    if not path.is_file():
+        raise cli.UsageError(f"--readme {path}: no such file")
+    try:
+        text = pages.render(path.read_text(), path.resolve().parent)
+    except (OSError, ValueError, KeyError) as e:
+        raise cli.UsageError(f"cannot make {path}'s blocks: {e}") from None
+    atomic_write_bytes(path, text.encode())
+    print(f"wrote {path}'s blocks: {', '.join(pages.BLOCKS)}")
+    return 0
+
+
+COMMANDS = {"readme": _readme, "ship": _ship, "table": _table, "seeds": _seeds, "runs": _runs, "export": _export}
 
 
 def run(args) -> int:

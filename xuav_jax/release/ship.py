@@ -83,6 +83,16 @@ def finished_run(run: Path) -> tuple[dict, dict]:
     return result, card
 
 
+def reproduces(result: dict, commit: str) -> str:
+    """What gives these bytes again, and what does not, for the card."""
+    machine = result.get("machine") or {}
+    seed = result.get("seed", 0)
+    return (f"bit for bit: python -m xuav_jax.train --seed {seed} (make train) at commit {commit} on a CPU of the same model "
+            f"({machine.get('cpu_model')}, {machine.get('cpu_id') or 'id not recorded'}) with the flags it pins "
+            f"({machine.get('xla_flags')}) and the same package versions, on any number of its cores; on another CPU model "
+            "the same command trains another sample of the same recipe (results/make_train_seeds.md is the distribution)")
+
+
 def ship(run: Path, trained_by: str, commit: str | None = None, target: Path | None = None, preset: str = "cpu") -> dict:
     """Copy ``run``'s policy to the shipped policy (``target``, default the package's) with its card,
     once :func:`finished_run` has checked it and the target is writable; the card."""
@@ -96,6 +106,7 @@ def ship(run: Path, trained_by: str, commit: str | None = None, target: Path | N
         "git_commit": commit or git_commit(), "training_wall_clock_s": result["wall_clock_s"],
         "training_env_steps": result["env_steps"], "device": result["device"],
         "success_rates": {"suburban training layouts, final evaluation": result["final_success_rate"]},
+        "reproduces": reproduces(result, commit or git_commit()),
     })
     target.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(weights, card_path)
