@@ -68,6 +68,13 @@ def score_rows(trained: EnvConfig, params, episodes: int, rows=TABLE_ROWS, done:
     return done
 
 
+def shipped_score(result: dict) -> float | None:
+    """A run's in-run validation score of the policy it shipped (its ``eval_curve`` at ``policy_env_steps``)."""
+    curve = result.get("eval_curve") or {}
+    scores = dict(zip(curve.get("env_steps", []), curve.get("success_rate", [])))
+    return scores.get(result.get("policy_env_steps"))
+
+
 def row_line(row: dict) -> str:
     """``suburban committed: 97 95``: a scored row's success per seed, in percent."""
     return f"{row['scene']} {row['scene_seed'] or 'committed'}: " + " ".join(f"{100 * r['success_rate']:.0f}" for r in row["per_seed"])

@@ -21,7 +21,7 @@ from xuav_jax import config as cfg
 from xuav_jax.errors import UserError
 from xuav_jax.files import atomic_write_bytes, portable
 from xuav_jax.flight.policy import digest
-from xuav_jax.release.recipe import markdown, plot, pooled, row_line, score_rows, seed_rows, stacked_policies, summary
+from xuav_jax.release.recipe import markdown, plot, pooled, row_line, score_rows, seed_rows, shipped_score, stacked_policies, summary
 from xuav_jax.sac.run import RESUMABLE
 from xuav_jax.scenes.splits import TABLE_ROWS
 from xuav_jax.tree import ConfigError
@@ -102,7 +102,7 @@ def _write(out: Path, runs: list[dict], digests: list[str], episodes: int, comma
         res = r["result"]
         seeds.append({"seed": r["seed"], "run_dir": portable(r["dir"]), "policy_sha256": digests[i],
                       "policy_env_steps": res.get("policy_env_steps"),
-                      "selection_success_rate": max(res.get("eval_curve", {}).get("success_rate", []), default=None),
+                      "selection_success_rate": shipped_score(res),
                       "validation_curve": res.get("eval_curve"), "training_wall_clock_s": res.get("wall_clock_s"),
                       "process_wall_clock_s": res.get("process_wall_clock_s"), "training_flops": res.get("training_flops"),
                       "updates": res.get("updates"), "env_steps": res.get("env_steps"), "commands": res.get("commands"),

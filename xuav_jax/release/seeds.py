@@ -24,7 +24,7 @@ import jax
 
 from xuav_jax import tree
 from xuav_jax.files import atomic_write_bytes, locate
-from xuav_jax.release.recipe import markdown, plot, pooled, row_line, score_rows, seed_rows, stacked_policies, summary
+from xuav_jax.release.recipe import markdown, plot, pooled, row_line, score_rows, seed_rows, shipped_score, stacked_policies, summary
 from xuav_jax.sac.run import Run
 from xuav_jax.scenes.splits import TABLE_ROWS
 
@@ -79,7 +79,7 @@ def _write(out: Path, preset, overrides, seeds, episodes, command, config, train
     out.parent.mkdir(parents=True, exist_ok=True)
     cut = trained.get("cut_by_time_budget")
     rows_by_seed = [{"seed": s, "policy_env_steps": r["policy_env_steps"],
-                     "selection_success_rate": max(r["eval_curve"]["success_rate"], default=None),
+                     "selection_success_rate": shipped_score(r),
                      "validation_curve": r["eval_curve"], "cut_by_time_budget": cut, "rows": seed_rows(done, i)}
                     for i, (s, r) in enumerate(zip(seeds, per_seed))]
     result = {"format": FORMAT, "command": command, "preset": preset, "overrides": list(overrides),
