@@ -109,9 +109,10 @@ def test_read_runs_refuses_mixed_recipes_and_repeated_seeds(tmp_path):
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_the_readme_holds_what_the_result_files_give():
-    """Every figure block of the README is what ``release readme`` makes from its result file."""
+def test_the_pages_hold_what_the_result_files_give():
+    """Every figure block of the README and docs/ is what ``release pages`` makes from its result file."""
     from xuav_jax.release import pages
 
-    readme = (REPO / "README.md").read_text()
-    assert pages.render(readme, REPO) == readme, "run python -m xuav_jax.release readme"
+    for page in {page for page, _ in pages.BLOCKS}:
+        text = (REPO / page).read_text()
+        assert pages.render(page, text, REPO) == text, f"{page}: run python -m xuav_jax.release pages"

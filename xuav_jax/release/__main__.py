@@ -5,7 +5,7 @@
     python -m xuav_jax.release seeds --preset cpu --seeds 0-7   # the recipe over seeds, trained in one program
     python -m xuav_jax.release runs runs/cpu-seed0 runs/cpu-seed1   # the same table of make train --seed s runs
     python -m xuav_jax.release export --onnx policy.onnx  # the policy as an ONNX graph (xuav_jax.interop.onnx_export)
-    python -m xuav_jax.release readme                     # the README's figure blocks from results/ (xuav_jax.release.pages)
+    python -m xuav_jax.release pages                      # the figure blocks of the README and docs/ from the result files
 
 ``ship`` copies the run's exported policy to ``xuav_jax/assets/policies/suburban_sac.*`` and
 writes its card (:mod:`xuav_jax.release.ship`).  ``table`` evaluates a policy (default: the
@@ -78,8 +78,8 @@ def build_parser() -> cli.OneLineParser:
     e = sub.add_parser("export", help="the deterministic policy as an ONNX graph, for runtimes without Python or JAX")
     e.add_argument("--onnx", required=True, metavar="PATH", help="the .onnx file to write")
     e.add_argument("--policy", default=None, metavar="PATH", help="policy .msgpack with its card (default: the shipped one)")
-    m = sub.add_parser("readme", help="rewrite the README's figure blocks from the result files (xuav_jax.release.pages)")
-    m.add_argument("--readme", default="README.md", help="the page (default README.md); the result files are read beside it")
+    m = sub.add_parser("pages", help="rewrite the figure blocks of the README and docs/ from the result files (xuav_jax.release.pages)")
+    m.add_argument("--root", default=".", help="the repository (default: here)")
     return p
 
 
@@ -140,20 +140,20 @@ def _export(args) -> int:
     return 0
 
 
-def _readme(args) -> int:
-    path = Path(args.readme)
-    if not path.is_file():
-        raise cli.UsageError(f"--readme {path}: no such file")
-    try:
-        text = pages.render(path.read_text(), path.resolve().parent)
-    except (OSError, ValueError, KeyError) as e:
-        raise cli.UsageError(f"cannot make {path}'s blocks: {e}") from None
-    atomic_write_bytes(path, text.encode())
-    print(f"wrote {path}'s blocks: {', '.join(pages.BLOCKS)}")
+def _pages(args) -> int:
+    root = Path(args.root)
+    for page in sorted({page for page, _ in pages.BLOCKS}):
+        path = root / page
+        try:
+            text = pages.render(page, path.read_text(), root)
+        except (OSError, ValueError, KeyError) as e:
+            raise cli.UsageError(f"cannot make {path}'s blocks: {e}") from None
+        atomic_write_bytes(path, text.encode())
+        print(f"wrote {path}: " + ", ".join(name for where, name in pages.BLOCKS if where == page))
     return 0
 
 
-COMMANDS = {"readme": _readme, "ship": _ship, "table": _table, "seeds": _seeds, "runs": _runs, "export": _export}
+COMMANDS = {"pages": _pages, "ship": _ship, "table": _table, "seeds": _seeds, "runs": _runs, "export": _export}
 
 
 def run(args) -> int:

@@ -1,8 +1,8 @@
-"""The README's figures made from the result files, so the page and the files cannot disagree.
+"""Pages' figures made from the result files, so a page and its files cannot disagree.
 
-``python -m xuav_jax.release readme`` rewrites each block of ``README.md`` between
-``<!-- NAME -->`` and ``<!-- /NAME -->`` from its file (:data:`BLOCKS`); a test checks that the
-committed README holds what the committed files give.
+``python -m xuav_jax.release pages`` rewrites each block between ``<!-- NAME -->`` and
+``<!-- /NAME -->`` of the pages in :data:`BLOCKS` from its file; a test checks that the committed
+pages hold what the committed files give.
 """
 
 from __future__ import annotations
@@ -42,16 +42,35 @@ def seeds_block(result: dict) -> str:
     return "\n".join(lines)
 
 
-BLOCKS = {"seeds": ("results/make_train_seeds.json", seeds_block)}
-"""README block name -> (the result file it is made from, relative to the repository, and the function)"""
+def pick_block(result: dict) -> str:
+    """``experiments.checkpoint_validation``'s judgement of the in-run pick: per run the shipped and
+    the best checkpoint off-line, the gap, and each selection rule over the same flights."""
+    lines = ["| seed run | shipped | its validation (sub / urban) | best checkpoint | best's | shipped - best |",
+             "|---|---|---|---|---|---|"]
+    for r in result["runs"]:
+        shipped = next(c for c in r["checkpoints"] if c["env_steps"] == r["shipped_env_steps"])
+        lines.append(f"| `{r['run']}` | {r['shipped_env_steps'] // 1000}k | {_pct(shipped['suburban'], 1)} / {_pct(shipped['urban'], 1)} "
+                     f"| {r['best_env_steps'] // 1000}k | {_pct(r['best_pooled'], 2)} | {r['shipped_minus_best_points']:+.2f} points |")
+    lines += ["", "| rule, over the same flights | pooled min | pooled median | runs within one point of their best |", "|---|---|---|---|"]
+    for name, row in {"shipped (the recipe's rule, as trained)": result["shipped"], **result["rules"]}.items():
+        lines.append(f"| {name} | {_pct(row['pooled_min'], 2)} | {_pct(row['pooled_median'], 2)} | "
+                     f"{row['within_one_point']}/{len(result['runs'])} |")
+    return "\n".join(lines)
 
 
-def render(readme: str, root: Path) -> str:
-    """``readme`` with every :data:`BLOCKS` block made again from its file under ``root``."""
-    for name, (path, make) in BLOCKS.items():
+BLOCKS = {("README.md", "seeds"): ("results/make_train_seeds.json", seeds_block),
+          ("docs/recipe.md", "pick"): ("experiments/results/checkpoint_validation.json", pick_block)}
+"""(page, block name) -> (the result file it is made from, and the function); paths from the repository root"""
+
+
+def render(page: str, text: str, root: Path) -> str:
+    """``text`` (the page ``page``) with each of its :data:`BLOCKS` made again from its file under ``root``."""
+    for (where, name), (path, make) in BLOCKS.items():
+        if where != page:
+            continue
         body = make(json.loads((root / path).read_text()))
-        pattern = re.compile(rf"(<!-- {name} -->\n).*?(\n<!-- /{name} -->)", re.S)
-        if not pattern.search(readme):
-            raise ValueError(f"README has no <!-- {name} --> ... <!-- /{name} --> block")
-        readme = pattern.sub(lambda m: m.group(1) + body + m.group(2), readme)
-    return readme
+        pattern = re.compile(rf"(<!-- {name} -->\n).*?(<!-- /{name} -->)", re.S)
+        if not pattern.search(text):
+            raise ValueError(f"{page} has no <!-- {name} --> ... <!-- /{name} --> block")
+        text = pattern.sub(lambda m: m.group(1) + body + "\n" + m.group(2), text)
+    return text
