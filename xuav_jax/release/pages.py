@@ -42,6 +42,25 @@ def seeds_block(result: dict) -> str:
     return "\n".join(lines)
 
 
+def table_block(result: dict) -> str:
+    """``release table``'s Table I (``results/table.json``): the policy's success per row, its
+    failures by kind over each scene's rows, and the fly-straight baseline's range."""
+    rows = result["rows"]
+    sac = [r for r in rows if r["policy"] == "sac"]
+    lines = ["| scene | committed | seed 1 | seed 2 | seed 3 | crashes / out of bounds / time limits | fly straight at the goal |",
+             "|---|---|---|---|---|---|---|"]
+    for scene in ("suburban", "urban"):
+        mine = [r for r in sac if r["scene"] == scene]
+        straight = [r["success_rate"] for r in rows if r["policy"] == "straight" and r["scene"] == scene]
+        fails = [sum(r["counts"][k] for r in mine) for k in ("crash", "out_of_bounds", "time_limit")]
+        lines.append(f"| {scene} | " + " | ".join(f"**{_pct(r['success_rate'])}**" for r in mine)
+                     + f" | {' / '.join(map(str, fails))} in {sum(r['episodes'] for r in mine)} | "
+                     + (f"{_pct(min(straight))}-{_pct(max(straight))}" if straight else "-") + " |")
+    sha = {r.get("checkpoint_sha256", "")[:8] for r in sac}
+    lines += ["", f"Policy sha256 {', '.join(sorted(sha))}...; `{result['command']}`."]
+    return "\n".join(lines)
+
+
 def pick_block(result: dict) -> str:
     """``experiments.checkpoint_validation``'s judgement of the in-run pick: per run the shipped and
     the best checkpoint off-line, the gap, and each selection rule over the same flights."""
@@ -59,6 +78,7 @@ def pick_block(result: dict) -> str:
 
 
 BLOCKS = {("README.md", "seeds"): ("results/make_train_seeds.json", seeds_block),
+          ("README.md", "table"): ("results/table.json", table_block),
           ("docs/recipe.md", "pick"): ("experiments/results/checkpoint_validation.json", pick_block)}
 """(page, block name) -> (the result file it is made from, and the function); paths from the repository root"""
 
