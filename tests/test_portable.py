@@ -91,6 +91,30 @@ def test_committed_results_hold_no_absolute_path():
     assert not bad, bad
 
 
+MACHINE = re.compile(r"(?<![\w.$-])/(?:work|root|Users|private/var)/[\w.+-]+|(?<![\w.$-])/home/[\w.-]+/|/tmp/pytest-")
+"""the roots of this or another machine's own folders (a checkout, a home, pytest's scratch)"""
+
+
+def test_no_committed_file_names_a_machine_path():
+    """No tracked text file (code, docs, records, GPU logs) names a folder of the machine it was
+    written on; this file's own examples are the exception."""
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    bad = {}
+    for f in files:
+        if f == "tests/test_portable.py" or not (ROOT / f).is_file():
+            continue
+        try:
+            text = (ROOT / f).read_text()
+        except UnicodeDecodeError:
+            continue  # a binary file (an image, a policy)
+        hits = MACHINE.findall(text)
+        if hits:
+            bad[f] = sorted(set(hits))[:3]
+    assert not bad, bad
+    assert MACHINE.findall("a /work/main/runs/x b /root/out/y /home/me/z /tmp/pytest-of-root/1 $OUT/x /usr/bin/time")[:4] == [
+        "/work/main", "/root/out", "/home/me/", "/tmp/pytest-"]
+
+
 def test_the_absolute_path_pattern_catches_machine_paths():
     text = json.dumps({"a": "/work/main/runs/x", "b": "--out /tmp/x/y", "c": "10 km/h, 1/2, $OUT/x, https://a.b/c/d"})
     assert ABSOLUTE.findall(text) == ["/work/main/runs/x", "/tmp/x/y"]

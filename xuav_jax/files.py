@@ -352,7 +352,7 @@ def portable(path: str | os.PathLike) -> str:
 def locate(name: str | os.PathLike) -> Path:
     """The file a recorded name means here: the name itself where it exists (absolute, or relative
     to the working folder); else a package name (``xuav_jax/...``, also inside an old absolute
-    path such as ``/work/main/xuav_jax/assets/...``, or the pre-package ``assets/policies/...``)
+    path into another checkout's ``.../xuav_jax/assets/...``, or the pre-package ``assets/policies/...``)
     in this installation's package; else the name unchanged (which does not exist)."""
     path = Path(name)
     if path.exists():
