@@ -71,7 +71,7 @@ def resized(base, recs: dict, size: int, shift: int = 0):
     m = [j for j, b in enumerate(base.win) if b in index]
     return Windows(obs, base.actions[keep], base.scene[keep], base.episode[keep], base.start[keep] + shift,
                    {k: v[keep] for k, v in base.references.items()}, base.feature_std[keep],
-                   np.asarray([index[base.win[j]] for j in m]), base.act[m], base.sign[m], [base.cls[j] for j in m]), m
+                   np.asarray([index[base.win[j]] for j in m]), base.act[m], base.sign[m], [base.cls[j] for j in m], base.layout), m
 
 
 def run(args) -> int:
