@@ -16,7 +16,7 @@ install: $(STAMP)
 
 # Two workers (the CI machine has 2 cores); a test file's tests share one worker and its fixtures.
 test: $(STAMP)
-	$(BIN)/python -m pytest tests -n 2 --dist loadfile
+	$(BIN)/python -m pytest tests -n 2 --dist loadfile --durations=25
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest tests -m "not slow" -n 2 --dist loadfile
