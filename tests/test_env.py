@@ -7,6 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from xuav_jax.errors import UserError
+
 from xuav_jax import tree
 from xuav_jax.flight.baselines import straight_policy
 from xuav_jax.sim import depth, features
@@ -149,7 +151,7 @@ def test_tiled_layouts_start_goal_bounds_and_depth():
 
 
 def test_layouts_must_be_positive():
-    with pytest.raises(SceneError, match="layouts"):
+    with pytest.raises(UserError, match="layouts"):  # make_env checks its config before building anything
         make_env(EnvConfig(layouts=0))
 
 

@@ -184,7 +184,7 @@ def test_atomic_write_leaves_the_old_file_when_interrupted(tmp_path, monkeypatch
     target = tmp_path / "report.html"
     atomic_write_bytes(target, b"old")
 
-    def killed(*_):
+    def killed(*_, **__):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(os, "replace", killed)

@@ -277,7 +277,7 @@ def test_help_lists_every_config_field():
         assert f"{alias} " in lines[0] + " " or f"{alias}," in lines[0], (leaf.path, lines)
         assert leaf.doc, f"{leaf.path} has no docstring"
         assert " ".join(leaf.doc.split()[:3]) in " ".join(out.stdout.split()), f"{leaf.path}'s docstring is not shown"
-    assert "cpu 1500.0, gpu 900.0" in " ".join(out.stdout.split())  # preset values shown where they differ
+    assert "cpu 720000, gpu 6000000" in " ".join(out.stdout.split())  # preset values shown where they differ
 
 
 def test_config_flags_by_path_aliases_only_where_unique():

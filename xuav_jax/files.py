@@ -149,6 +149,9 @@ def refusal(e: OSError, path, what: str | None = None, verb: str = "write") -> O
     why = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is used up",
            errno.ENAMETOOLONG: "a name is longer than the file system allows", errno.EROFS: "the file system is read-only",
            errno.EACCES: "permission denied", errno.EPERM: "permission denied"}.get(e.errno, e.strerror or str(e))
+    if e.errno == errno.ENOTDIR:  # name the part of the path that is a file, not a folder
+        blocker = next((p for p in Path(path).parents if os.path.lexists(p) and not os.path.isdir(p)), None)
+        why = f"{blocker} is not a folder" if blocker is not None else why
     return OutputError(f"cannot {verb} {name}: {why}")
 
 

@@ -108,7 +108,7 @@ def pooled(seeds: list[dict]) -> list[dict]:
     for scene in ("suburban", "urban"):
         per_seed = []
         for s in seeds:
-            rows = [r for r in s["rows"] if r["scene"] == scene]
+            rows = [r for r in s["rows"] if r["scene"] == scene and "counts" in r]
             n = sum(sum(r["counts"].values()) for r in rows)
             if n:
                 per_seed.append({"seed": s["seed"], "success_rate": sum(r["counts"]["success"] for r in rows) / n, "episodes": n})
