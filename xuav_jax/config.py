@@ -67,15 +67,17 @@ _RECIPE = Config(
 """The training recipe: 16 envs, 2 SAC updates of batch 256 per iteration through 128-wide
 actor and critics (without LayerNorm), eq. (3)'s delta = 0.997 (a hover step costs
 alpha_1 * 0.003 * d / d_0: with delta = 1 hovering is free, and the policy hovered in front of
-tall buildings), 32 suburban layouts (the committed one and generated 1000-1030: the variety
-that unseen layouts need; a step costs the same as with 9), a fifth of the episodes started at
+tall buildings), 32 suburban layouts (the committed one and generated 1000-1030; a step costs
+the same as with 9, the build 10 s more), a fifth of the episodes started at
 rest near the goal, 720k env steps and no wall-clock cap (the recipe is its steps).  Every 120k
 steps the deterministic policy flies 500 episodes spread over suburban validation layouts 4-8
 (tiled, each episode in a random one); the latest policy within 1.5 points of the best ships
 (near 97.5% a difference of two 500-episode rates has a standard error of 1.0 point: an early
 policy that wins by less is a coin, and the early picks were the ones that failed on urban).
 The widths and delta were chosen on 2,000 episodes of suburban and urban validation layouts
-4-8 (``experiments/results/recipe_validation.json``; docs/recipe.md)."""
+4-8 (``experiments/results/recipe_validation.json``), the layouts and the pick against a
+cosine learning-rate decay over seeds 0-3 on validation layouts
+(``experiments/results/recipe_candidates_{A,B}.json``; docs/recipe.md says what it gives)."""
 
 _GPU = tree.replace(_RECIPE, {
     "train.num_envs": 1024,
