@@ -36,7 +36,7 @@ from xuav_jax.sac.run import Run, check_name
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 PROCESS_START = time.perf_counter()
-RATE = {"cpu": 1150.0}
+RATE = {"cpu": 3500.0}
 """env-steps/s of a preset's training on its machine, evaluations included, for the estimate
 printed up front (2-core CPU: 720k env steps in 623 s, results/train_cpu_720k.json)"""
 REPLACED = {
