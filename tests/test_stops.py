@@ -131,12 +131,24 @@ def test_mujoco_writes_no_log_file_into_the_working_folder(tmp_path, monkeypatch
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 
+def _catches(pid: int, sig) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (Linux's SigCgt mask): before the interpreter
+    has run the package's first lines no program can catch a signal, and the default action ends it
+    silently, so start-up is timed from there."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return True  # gone: nothing to wait for
+    mask = next((int(line.split()[1], 16) for line in status.splitlines() if line.startswith("SigCgt:")), 0)
+    return bool(mask >> (int(sig) - 1) & 1)
+
+
 def _stop_once(tmp_path, flags, index: int, sig, phase: str, delay: float):
     """Start a toy training ``r<index>``, send ``sig`` ``delay`` seconds into ``phase``; return (stderr, exit status)."""
     folder = tmp_path / f"r{index}"
     proc = subprocess.Popen([sys.executable, "-m", "xuav_jax.train", *flags, "--name", folder.name], cwd=tmp_path,
                             env=dict(os.environ, PYTHONPATH=str(REPO)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    ready = {"start-up": lambda: True,  # importing JAX, parsing, the env build
+    ready = {"start-up": lambda: _catches(proc.pid, sig),  # importing JAX, parsing, the env build
              "compilation": lambda: (folder / "checkpoint.msgpack").exists(),  # the step-0 checkpoint: the first call compiles
              "loop": lambda: (folder / "progress.csv").exists() and len((folder / "progress.csv").read_text().splitlines()) > 2}[phase]
     deadline = time.time() + 120
@@ -150,7 +162,8 @@ def _stop_once(tmp_path, flags, index: int, sig, phase: str, delay: float):
 
 @pytest.mark.slow
 def test_one_signal_gives_one_stop_line_at_any_moment(tmp_path):
-    """24 runs, each stopped once by one of the four signals at a random moment of start-up,
+    """24 runs, each stopped once by one of the four signals at a random moment of start-up (timed
+    from the moment the program catches the signal: see ``_catches``),
     of the env build and first compilation, or of the loop and its checkpoint writes (one after
     every call here): exactly one ``stopped by`` line, exit status 128 + the signal, and either no
     run folder (stopped before the first call ended) or one whose checkpoint reads whole and
