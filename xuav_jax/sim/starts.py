@@ -20,6 +20,7 @@ side is numpy; the device work is a few compiled programs: the clearance of a ba
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import jax
@@ -121,11 +122,22 @@ def goal_bearings(tables: depth.SceneTables, centres: np.ndarray, goal_distance:
     return out
 
 
+@functools.partial(jax.jit, static_argnames="cfg")
+def _table_grids(tables: depth.SceneTables, xy: jax.Array, yaw: jax.Array, cfg) -> jax.Array:
+    """Noiseless depth features (M, cells) of the camera ``cfg`` over ``tables`` at poses (M, 2), (M,), in
+    chunks of 64.  The scene is an argument, not a constant: every scene whose tables have the same
+    shapes shares the traced and compiled program (within a process, and on disk through the cache)."""
+    return jax.lax.map(lambda a: depth.grid_features(tables, a[0], a[1], cfg)[0], (xy, yaw), batch_size=64)
+
+
 def pose_grids(camera: depth.Camera):
     """Depth features (M, cells) at poses xy (M, 2), yaw (M,) from ``camera`` (noiseless), in chunks
-    of 64: one jitted program, numpy float32 in and out."""
-    at = jax.jit(lambda p, y: jax.lax.map(lambda a: camera.features(a[0], a[1])[0], (p, y), batch_size=64))
+    of 64: numpy float32 in and out; one program per table length (``rays_bruteforce``: per camera)."""
     cells = camera.cfg.layout.num_depth
+    if camera.cfg.method == "rays_bruteforce":  # needs the scene's MuJoCo model: the camera's own program
+        at = jax.jit(lambda p, y: jax.lax.map(lambda a: camera.features(a[0], a[1])[0], (p, y), batch_size=64))
+    else:
+        at = functools.partial(_table_grids, camera.tables, cfg=camera.cfg)
 
     def grids(xy, yaw):
         if len(xy) == 0:
