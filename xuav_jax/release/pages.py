@@ -77,10 +77,40 @@ def pick_block(result: dict) -> str:
     return "\n".join(lines)
 
 
+def candidates_block(results: dict) -> str:
+    """Recipe candidates compared over seeds on validation layouts (``experiments.checkpoint_validation
+    --shipped-only``, one file per candidate): each seed run's pooled rate of its shipped policy over
+    the seed runs every candidate has, their min and median (the highest min is chosen), and the min
+    over all of a candidate's seed runs where it has more."""
+    import statistics
+
+    rates = {name: {Path(run["run"]).name: run["shipped_pooled"] for run in r["runs"]} for name, r in results.items()}
+    common = [seed for seed in next(iter(rates.values())) if all(seed in v for v in rates.values())]
+    summary = {name: (min(v[s] for s in common), statistics.median(v[s] for s in common)) for name, v in rates.items()}
+    best = max(summary, key=lambda name: summary[name][0])
+    lines = ["| candidate | " + " | ".join(f"`{s}`" for s in common) + " | min | median | min over all its seed runs |",
+             "|---" * (len(common) + 4) + "|"]
+    for name, v in rates.items():
+        label = f"**{name}** ({results[name]['candidate']}; chosen)" if name == best else f"{name} ({results[name]['candidate']})"
+        more = f"{100 * min(v.values()):.2f} ({len(v)} runs)" if len(v) > len(common) else "-"
+        lines.append(f"| {label} | " + " | ".join(f"{100 * v[s]:.2f}" for s in common)
+                     + f" | {100 * summary[name][0]:.2f} | {100 * summary[name][1]:.2f} | {more} |")
+    return "\n".join(lines)
+
+
 BLOCKS = {("README.md", "seeds"): ("results/make_train_seeds.json", seeds_block),
           ("README.md", "table"): ("results/table.json", table_block),
-          ("docs/recipe.md", "pick"): ("experiments/results/checkpoint_validation.json", pick_block)}
-"""(page, block name) -> (the result file it is made from, and the function); paths from the repository root"""
+          ("docs/recipe.md", "pick"): ("experiments/results/checkpoint_validation.json", pick_block),
+          ("docs/recipe.md", "candidates"): ("experiments/results/recipe_candidates_*.json", candidates_block)}
+"""(page, block name) -> (the result file it is made from, and the function); paths from the repository root.
+A path with ``*`` gives the function every matching file, ``{the part * stood for: its contents}``, in name order."""
+
+
+def _load(root: Path, path: str):
+    if "*" not in path:
+        return json.loads((root / path).read_text())
+    head, tail = path.split("*")
+    return {str(f.relative_to(root))[len(head):-len(tail) or None]: json.loads(f.read_text()) for f in sorted(root.glob(path))}
 
 
 def render(page: str, text: str, root: Path) -> str:
@@ -88,7 +118,7 @@ def render(page: str, text: str, root: Path) -> str:
     for (where, name), (path, make) in BLOCKS.items():
         if where != page:
             continue
-        body = make(json.loads((root / path).read_text()))
+        body = make(_load(root, path))
         pattern = re.compile(rf"(<!-- {name} -->\n).*?(<!-- /{name} -->)", re.S)
         if not pattern.search(text):
             raise ValueError(f"{page} has no <!-- {name} --> ... <!-- /{name} --> block")
