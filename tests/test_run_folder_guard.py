@@ -66,22 +66,26 @@ def test_a_held_lock_refuses_naming_the_holder_and_a_dead_one_does_not_block(tmp
 @pytest.mark.slow
 def test_two_trainings_of_one_folder_one_is_refused_the_other_runs_whole(tmp_path):
     """A second ``train`` on the folder, fresh or ``--resume``, is refused in one line naming the
-    first, before any work; the first ends with the bytes of a run nobody disturbed."""
-    steps = ["--train.total_env_steps", "48000"]  # long enough (about 10 s) to outlive both refusals
+    first (paused meanwhile), before any work; the first ends with the bytes of a run nobody disturbed."""
+    steps = ["--train.total_env_steps", "48000"]
     first = _train("--runs-dir", str(tmp_path), "--name", "shared", *steps)
     lock, ckpt_path = tmp_path / "shared" / ".lock", tmp_path / "shared" / ckpt.CHECKPOINT
     deadline = time.time() + 300
     while not (lock.is_file() and ckpt_path.is_file()) and first.poll() is None and time.time() < deadline:
         time.sleep(0.1)
     assert first.poll() is None, first.communicate()
-    for extra in ([], ["--resume"]):
-        t0 = time.time()
-        second = subprocess.run([sys.executable, "-m", "xuav_jax.train", *TOY, "--runs-dir", str(tmp_path), "--name", "shared",
-                                 *steps, *extra], cwd=REPO, capture_output=True, text=True, timeout=300)
-        err = second.stderr.strip().splitlines()
-        assert second.returncode == 2 and len(err) == 1, (extra, second.stderr)
-        assert f"in use by process {first.pid}" in err[0], err
-        assert time.time() - t0 < 120
+    os.kill(first.pid, signal.SIGSTOP)  # paused, holding the folder: it cannot end before both refusals, however loaded
+    try:
+        for extra in ([], ["--resume"]):
+            t0 = time.time()
+            second = subprocess.run([sys.executable, "-m", "xuav_jax.train", *TOY, "--runs-dir", str(tmp_path), "--name",
+                                     "shared", *steps, *extra], cwd=REPO, capture_output=True, text=True, timeout=300)
+            err = second.stderr.strip().splitlines()
+            assert second.returncode == 2 and len(err) == 1, (extra, second.stderr)
+            assert f"in use by process {first.pid}" in err[0], err
+            assert time.time() - t0 < 120
+    finally:
+        os.kill(first.pid, signal.SIGCONT)
     out, err = first.communicate(timeout=600)
     assert first.returncode == 0, err
     alone = subprocess.run([sys.executable, "-m", "xuav_jax.train", *TOY, "--runs-dir", str(tmp_path), "--name", "alone", *steps],

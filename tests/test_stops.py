@@ -111,12 +111,13 @@ def test_a_signal_while_a_run_holds_progress_lets_the_call_finish(capfd):
         stop.keep("finishing the current training call, then saving a checkpoint")
         os.kill(os.getpid(), signal.SIGINT)
         deadline = time.time() + 5
-        while stop.signal is None and time.time() < deadline:
+        err = ""
+        while (stop.signal is None or "SIGINT: finishing" not in err) and time.time() < deadline:
             time.sleep(0.01)
-        time.sleep(0.2)  # the watcher's line
+            err += capfd.readouterr().err  # the watcher's line, whenever its thread gets the core
         assert stop.signal == signal.SIGINT and signals.active() is stop
     assert signals.active() is None and signal.getsignal(signal.SIGINT) is previous
-    assert "SIGINT: finishing the current training call" in capfd.readouterr().err
+    assert "SIGINT: finishing the current training call" in err + capfd.readouterr().err
 
 
 def test_mujoco_writes_no_log_file_into_the_working_folder(tmp_path, monkeypatch):
