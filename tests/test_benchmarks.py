@@ -3,8 +3,8 @@
 The benchmarks compile the env step (and the trainer) like the GPU calls do, so a broken
 config call or a renamed field fails here rather than on a lent machine.  The envs are built
 once for the file (building one takes seconds; ``make_env`` is memoised on its config), and
-the ``make bench`` test, in a subprocess, reuses the in-process test's compiled programs
-through the run's shared compilation cache (tests/conftest.py).
+the ``make bench`` test, in a subprocess, flies one camera only: what each camera and brute force
+give is the in-process test's.
 """
 
 from __future__ import annotations
@@ -64,14 +64,17 @@ def _check_cameras(result: dict, cameras=("exact", "rays")) -> None:
     assert _positive(result["ratio_to_first_camera"][cameras[1]]["2"])
 
 
-def test_bench_env_times_both_cameras_side_by_side(shared_envs, tmp_path, capsys):
+def test_bench_env_times_both_cameras_side_by_side_then_brute_force(shared_envs, tmp_path, capsys):
+    """``make bench``'s default: the culled exact camera, the culled rays, then brute force at the same env count."""
     out = tmp_path / "bench_env.json"
-    assert bench_env.main(TINY_BENCH + ["--no-bruteforce", "--out", str(out)]) == 0  # default: --cameras exact,rays
+    assert bench_env.main(TINY_BENCH + ["--bruteforce-envs", "2", "--out", str(out)]) == 0  # default: --cameras exact,rays
     result = json.loads(out.read_text())
     _check_cameras(result)
-    assert result["bruteforce"] == [] and "speedup_same_envs" not in result
+    (bf,) = result["bruteforce"]
+    assert bf["num_envs"] == 2 and _positive(bf["env_steps_per_s"]) and _positive(result["speedup_same_envs"]["2"])
     printed = capsys.readouterr().out
-    assert "culled exact" in printed and "culled rays" in printed and f"wrote {out}" in printed
+    assert printed.index("culled exact") < printed.index("culled rays") < printed.index("brute force")
+    assert f"wrote {out}" in printed
 
 
 def test_bench_sac_times_updates(shared_envs, tmp_path):
@@ -124,17 +127,18 @@ def test_gpu_call_benchmark_flags_exist():
 
 @pytest.mark.slow
 @pytest.mark.end_to_end  # make bench as a user runs it (make, not python, in the subprocess)
-def test_make_bench_runs_exact_then_rays(tmp_path):
-    """``make bench``'s own command line (ARGS at a tiny size), brute force included, as a user runs it."""
+def test_make_bench_passes_its_args_to_the_benchmark(tmp_path):
+    """``make bench ARGS=...`` runs ``experiments.bench_env`` with the user's arguments, as a user runs
+    it (one camera, no brute force: what each camera and brute force give is the in-process test's)."""
     out = tmp_path / "bench.json"
-    args = " ".join(TINY_BENCH + ["--bruteforce-envs", "2", "--out", str(out)])
+    args = " ".join(TINY_BENCH + ["--cameras", "exact", "--no-bruteforce", "--out", str(out)])
     # -o: take the installed venv as it is (never reinstall into the shared checkout's venv)
     proc = subprocess.run(["make", "-s", "-o", ".venv/.installed", "bench", f"ARGS={args}"], cwd=ROOT,
                           capture_output=True, text=True, timeout=600, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     result = json.loads(out.read_text())
     assert result["command"].startswith("python -m experiments.bench_env --envs 2")
-    _check_cameras(result)
-    (bf,) = result["bruteforce"]
-    assert bf["num_envs"] == 2 and _positive(bf["env_steps_per_s"]) and _positive(result["speedup_same_envs"]["2"])
-    assert proc.stdout.index("culled exact") < proc.stdout.index("culled rays") < proc.stdout.index("brute force")
+    assert result["settings"]["cameras"] == ["exact"] and result["bruteforce"] == []
+    (row,) = result["cameras"]["exact"]
+    assert row["num_envs"] == 2 and _positive(row["env_steps_per_s"])
+    assert "culled exact" in proc.stdout and f"wrote {out}" in proc.stdout
