@@ -25,13 +25,14 @@ TOY = ["--env", "toy", "--train.num_envs", "8", "--train.iterations_per_call", "
 
 @pytest.fixture(scope="module")
 def own_cache(tmp_path_factory):
-    """A compilation cache of these runs only: the second reuses what the first compiled before
-    its checkpoint, and neither can find the first training call (each is stopped compiling it)."""
+    """A compilation cache of these runs only: none can find the first training call (each is
+    stopped compiling it)."""
     return str(tmp_path_factory.mktemp("stops-cache"))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT])  # Ctrl-C; the other three take the same path (one handler for
+# signals.SIGNALS), and test_one_signal_gives_one_stop_line_at_any_moment sends each during a first compilation
 def test_a_signal_during_the_first_compilation_stops_at_once(tmp_path, sig, own_cache):
     """The run folder has started (its step-0 checkpoint is written) and the first training call
     is compiling (tens of seconds for a scene): the signal ends the program within two seconds,
