@@ -26,7 +26,7 @@ def test_seeds_command_trains_scores_and_resumes(tmp_path, capsys):
     argv = ["seeds", "--seeds", "0,1", "--episodes", "3", "--rows", "committed", "--runs-dir", str(tmp_path / "runs"),
             "--name", "two", "--out", str(out), "--set", "train.total_env_steps=320", "train.learning_starts=160",
             "train.eval_every_steps=160", "train.iterations_per_call=10", "train.eval_during_episodes=5", "train.eval_episodes=0",
-            "env.layouts=1", "train.replay_capacity=2048"]
+            "env.layouts=1", "train.select_scene_seeds=4", "train.replay_capacity=2048"]  # one validation layout, not five
     assert release.main(argv) == 0
     result = json.loads(out.with_suffix(".json").read_text())
     assert [s["seed"] for s in result["seeds"]] == [0, 1] and result["env_steps"] >= 320
