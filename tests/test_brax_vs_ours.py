@@ -16,7 +16,7 @@ TINY_OURS = [  # 80 env steps per call, an evaluation every 160
     "env.max_steps=20", "env.layouts=1", "train.num_envs=8", "train.iterations_per_call=10", "train.updates_per_iteration=1",
     "train.replay_capacity=2000", "train.learning_starts=64", "sac.batch_size=32", "sac.actor_hidden=16,16",
     "sac.critic_hidden=16,16", "train.checkpoint_every_s=1000", "train.eval_episodes=0", "train.eval_every_steps=160",
-    "train.eval_during_episodes=5", "train.total_env_steps=100000",
+    "train.eval_during_episodes=5", "train.select_scene_seeds=4", "train.total_env_steps=100000",
 ]
 
 
