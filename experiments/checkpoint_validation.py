@@ -147,6 +147,7 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=cli.positive, default=1000, help="episodes per scene kind and checkpoint (default 1000)")
     p.add_argument("--shipped-only", action="store_true", help="fly each run's shipped policy only (a recipe comparison)")
     p.add_argument("--out", default=str(RESULTS / "checkpoint_validation.json"), help="result JSON")
+    p.add_argument("--candidate", default=None, help="what these runs' recipe is, in a few words (kept in --out; default: what it holds)")
 
     def run(args) -> int:
         runs = [Path(r) for r in args.runs]
@@ -161,6 +162,8 @@ def main(argv=None) -> int:
                 "difference_standard_error_at_most": math.sqrt(2 * 0.98 * 0.02 / (2 * args.episodes)), "shipped_only": args.shipped_only}
         out = Path(args.out)
         previous = json.loads(out.read_text()) if out.is_file() else {}
+        if args.candidate or previous.get("candidate"):  # what the runs are, for docs/recipe.md's candidates table
+            head = {"candidate": args.candidate or previous["candidate"], **head}
         same = all(previous.get(k) == head[k] for k in ("suburban_layouts", "urban_layouts", "episodes_per_scene", "key_salt", "shipped_only"))
         done = {r["run"]: r for r in previous.get("runs", [])} if same else {}
 
