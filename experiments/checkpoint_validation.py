@@ -30,6 +30,7 @@ import jax
 import numpy as np
 
 from xuav_jax import cli
+from xuav_jax.errors import UsageError
 from xuav_jax.files import atomic_write_bytes, portable, portable_command
 from xuav_jax.sac.checkpoint import load_policy_params
 from xuav_jax.sac.selection import episode_keys, success_rates
@@ -46,10 +47,10 @@ def _layouts(text: str, flag: str) -> list[int]:
         a, sep, b = text.partition("-")
         seeds = list(range(int(a), int(b) + 1)) if sep else [int(s) for s in text.split(",") if s]
     except ValueError:
-        raise cli.UsageError(f"{flag} takes a range A-B or comma-separated integers, got {text!r}") from None
+        raise UsageError(f"{flag} takes a range A-B or comma-separated integers, got {text!r}") from None
     bad = [s for s in seeds if s in UNSEEN_LAYOUTS or s <= 0 or s >= TRAINING_LAYOUT_SEED]
     if bad or not seeds:
-        raise cli.UsageError(f"{flag} must be validation layouts (not 0, {', '.join(map(str, UNSEEN_LAYOUTS))} "
+        raise UsageError(f"{flag} must be validation layouts (not 0, {', '.join(map(str, UNSEEN_LAYOUTS))} "
                              f"or >= {TRAINING_LAYOUT_SEED}), got {text!r}")
     return seeds
 
@@ -60,7 +61,7 @@ def _checkpoints(run: Path, shipped_only: bool = False) -> list[tuple[int, Path]
         shipped = json.loads((run / "policy.json").read_text())["env_steps"]
         found = [(step, p) for step, p in found if step == shipped]
     if not found:
-        raise cli.UsageError(f"{run}: no evaluated/policy_*.msgpack (a run of a recipe with evaluations during training keeps them)")
+        raise UsageError(f"{run}: no evaluated/policy_*.msgpack (a run of a recipe with evaluations during training keeps them)")
     return found
 
 
@@ -152,9 +153,9 @@ def main(argv=None) -> int:
         runs = [Path(r) for r in args.runs]
         missing = [str(r) for r in runs if not (r / "policy.json").is_file() or not (r / "evals.json").is_file()]
         if missing:
-            raise cli.UsageError(f"not a finished run folder (policy.json and evals.json): {', '.join(missing)}")
+            raise UsageError(f"not a finished run folder (policy.json and evals.json): {', '.join(missing)}")
         if len(set(r.resolve() for r in runs)) < len(runs):
-            raise cli.UsageError("a run folder is named twice")
+            raise UsageError("a run folder is named twice")
         suburban, urban = _layouts(args.suburban, "--suburban"), _layouts(args.urban, "--urban")
         head = {"command": portable_command("experiments.checkpoint_validation", sys.argv[1:] if argv is None else argv),
                 "suburban_layouts": suburban, "urban_layouts": urban, "episodes_per_scene": args.episodes, "key_salt": KEY_SALT,

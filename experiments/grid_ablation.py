@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.errors import UsageError
 from xuav_jax.files import portable, portable_command, save_figure
 from xuav_jax.scenes.splits import PAPER, TABLE_ROWS
 
@@ -230,7 +231,7 @@ def run(args) -> int:
 
     out = Path(args.out)
     if not out.resolve().parent.is_dir():
-        raise cli.UsageError(f"--out {out}: its folder does not exist")
+        raise UsageError(f"--out {out}: its folder does not exist")
     folder = out.parent / f"{out.name}_runs"
     folder.mkdir(exist_ok=True)
     dev = jax.devices()[0]

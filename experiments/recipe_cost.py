@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from xuav_jax import cli, tree
 from xuav_jax import config as cfg
+from xuav_jax.errors import UsageError
 from xuav_jax.files import atomic_write_bytes, portable_command
 from xuav_jax.machine import fingerprint
 from xuav_jax.sac.loop import make_environments, training_flops
@@ -46,7 +47,7 @@ def recipe(text: str | None, default) -> tuple[cfg.Config, dict]:
         try:
             overrides = json.loads(Path(text).read_text()) if Path(text).is_file() else json.loads(text)
         except ValueError as e:
-            raise cli.UsageError(f"a recipe is a preset name, a JSON object or a JSON file: {e}") from None
+            raise UsageError(f"a recipe is a preset name, a JSON object or a JSON file: {e}") from None
     config = cfg.preset("cpu")
     for path, value in overrides.items():
         config = tree.replace(config, path, tuple(value) if isinstance(value, list) else value)

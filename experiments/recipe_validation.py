@@ -28,6 +28,7 @@ import jax
 import numpy as np
 
 from xuav_jax import cli
+from xuav_jax.errors import UsageError
 from xuav_jax.files import atomic_write_bytes, portable, portable_command
 from xuav_jax.sac.checkpoint import load_policy_params
 from xuav_jax.sac.selection import episode_keys, success_rates
@@ -44,12 +45,12 @@ def _candidates(text: str) -> dict[str, str]:
     for item in filter(None, text.split(",")):
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
-            raise cli.UsageError(f"--candidates takes NAME=PATH items, got {item!r}")
+            raise UsageError(f"--candidates takes NAME=PATH items, got {item!r}")
         if not Path(path).is_file():
-            raise cli.UsageError(f"--candidates {name}: no such policy file {path}")
+            raise UsageError(f"--candidates {name}: no such policy file {path}")
         out[name] = path
     if not out:
-        raise cli.UsageError("--candidates names no policy")
+        raise UsageError("--candidates names no policy")
     return out
 
 
@@ -57,10 +58,10 @@ def _layouts(text: str) -> list[int]:
     try:
         seeds = [int(s) for s in text.split(",") if s]
     except ValueError:
-        raise cli.UsageError(f"--layouts takes comma-separated integers, got {text!r}") from None
+        raise UsageError(f"--layouts takes comma-separated integers, got {text!r}") from None
     bad = [s for s in seeds if s in UNSEEN_LAYOUTS or s == 0 or s >= TRAINING_LAYOUT_SEED or s < 0]
     if bad or not seeds:
-        raise cli.UsageError(f"--layouts must be validation layouts (not 0, {', '.join(map(str, UNSEEN_LAYOUTS))} "
+        raise UsageError(f"--layouts must be validation layouts (not 0, {', '.join(map(str, UNSEEN_LAYOUTS))} "
                              f"or >= {TRAINING_LAYOUT_SEED}), got {text!r}")
     return seeds
 

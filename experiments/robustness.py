@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.errors import UsageError
 from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -70,10 +71,10 @@ def run(args) -> int:
     policies = [x for x in args.policies.split(",") if x] if args.policies else [str(default_policy())]
     missing = [p for p in policies if not Path(p).is_file()]
     if missing:
-        raise cli.UsageError(f"no such policy file: {', '.join(missing)}")
+        raise UsageError(f"no such policy file: {', '.join(missing)}")
     out = Path(args.out)
     if not out.resolve().parent.is_dir():
-        raise cli.UsageError(f"--out {out}: its folder does not exist")
+        raise UsageError(f"--out {out}: its folder does not exist")
     rows = ROWS if args.rows == "all" else [r for r in ROWS if r[1] is None]
     done = json.loads(out.read_text())["results"] if out.is_file() else []
     key = lambda r: (r["policy"], r["wind"], r["noise"], r["scene"], r["scene_seed"])  # noqa: E731

@@ -25,6 +25,7 @@ REPORTED_SEEDS = {1, 2, 3}  # experiments.eval_all's unseen layouts
 def main(argv=None) -> int:
     from xuav_jax import cli
     from xuav_jax.config import Config
+    from xuav_jax.errors import UsageError
     from xuav_jax.sim.env import EnvConfig
 
     p = cli.OneLineParser(prog="python -m experiments.select_policy", description=__doc__.split("\n\n")[0])
@@ -50,7 +51,7 @@ def main(argv=None) -> int:
 
     try:
         config = cli.configured(args, Config(env=EnvConfig(scene="suburban"))).env
-    except cli.UsageError as e:
+    except UsageError as e:
         p.error(str(e))
 
     scores = []

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.errors import UsageError
 from xuav_jax.files import portable, portable_command, save_figure
 from xuav_jax.scenes.splits import TABLE_ROWS
 
@@ -125,10 +126,10 @@ def run(args) -> int:
     paths = [run_dir / (f"seed-{s}/policy.msgpack" if len(args.seeds) > 1 else "policy.msgpack") for s in args.seeds]
     missing = [str(p) for p in paths if not p.is_file()]
     if missing:
-        raise cli.UsageError(f"no policy {missing[0]} (train it with release seeds --name {run_dir.name})")
+        raise UsageError(f"no policy {missing[0]} (train it with release seeds --name {run_dir.name})")
     out = Path(args.out)
     if not out.resolve().parent.is_dir():
-        raise cli.UsageError(f"--out {out}: its folder does not exist")
+        raise UsageError(f"--out {out}: its folder does not exist")
     loaded = [load_policy_params(p)[0] for p in [*paths, default_policy()]]
     params = jax.tree.map(lambda *x: jax.numpy.stack(x), *loaded)  # the seeds, then the shipped policy
     n = len(loaded)

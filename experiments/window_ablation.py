@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from xuav_jax import cli
+from xuav_jax.errors import UsageError
 from xuav_jax.files import portable_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -85,7 +86,7 @@ def run(args) -> int:
 
     out = Path(args.out)
     if not out.resolve().parent.is_dir():
-        raise cli.UsageError(f"--out {out}: its folder does not exist")
+        raise UsageError(f"--out {out}: its folder does not exist")
     recs, checkpoint = T.load_recordings(list(T.SCENES), None, args.checkpoint,
                                          notify=lambda message: print(message, file=sys.stderr))
     base = T.build_windows(recs, args.windows_per_scene, args.seed)

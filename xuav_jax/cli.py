@@ -16,8 +16,8 @@ import typing
 from typing import Callable, NamedTuple, Sequence
 
 from xuav_jax import tree
-from xuav_jax.errors import UsageError, UserError  # noqa: F401  (UsageError: the commands raise it from here)
-from xuav_jax.files import portable_command, remove_stale_temps, writable_file, writable_folder  # noqa: F401  (the commands call the last three from here)
+from xuav_jax.errors import UsageError, UserError
+from xuav_jax.files import portable_command
 from xuav_jax.signals import Stopper
 
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey takes a uint32 seed

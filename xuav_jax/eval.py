@@ -14,6 +14,8 @@ import sys
 from pathlib import Path
 
 from xuav_jax import cli
+from xuav_jax.errors import UsageError
+from xuav_jax.files import remove_stale_temps, writable_folder
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 MAX_EPISODES = cli.MAX_EPISODES
@@ -54,9 +56,9 @@ def run(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / "eval" / (
         args.scene if args.scene_seed is None else f"{args.scene}_seed{args.scene_seed}")
     if args.checkpoint and not Path(args.checkpoint).is_file():
-        raise cli.UsageError(f"checkpoint {args.checkpoint} does not exist")
-    cli.writable_folder(out)  # before any compilation; evaluate makes the folder when it writes
-    cli.remove_stale_temps(*(out / f"{stem}{tag}.{ext}" for stem, ext in (("episodes", "npz"), ("table", "json"))
+        raise UsageError(f"checkpoint {args.checkpoint} does not exist")
+    writable_folder(out)  # before any compilation; evaluate makes the folder when it writes
+    remove_stale_temps(*(out / f"{stem}{tag}.{ext}" for stem, ext in (("episodes", "npz"), ("table", "json"))
                              for tag in ("", "_straight")))
     row = evaluate(config, args.episodes, args.seed, args.policy, args.checkpoint, out, quiet=args.quiet,
                    devices=args.devices)

@@ -31,7 +31,8 @@ from pathlib import Path
 
 from xuav_jax import cli, tree
 from xuav_jax import config as cfg
-from xuav_jax.files import atomic_write_bytes
+from xuav_jax.errors import UsageError
+from xuav_jax.files import atomic_write_bytes, writable_file
 from xuav_jax.sac.run import Run, check_name
 from xuav_jax.scenes.layout import SCENE_KINDS
 
@@ -83,15 +84,15 @@ def resolve(args, lead: bool = True) -> tuple[cfg.Config, str, Run]:
     given = {a.partition("=")[0].strip() for a in args.overrides}
     if args.resume:
         if args.name is None:
-            raise cli.UsageError("--resume needs --name of the run to continue")
+            raise UsageError("--resume needs --name of the run to continue")
         if args.preset is not None:
-            raise cli.UsageError("--preset cannot be combined with --resume (the run keeps its config; override single fields instead)")
+            raise UsageError("--preset cannot be combined with --resume (the run keeps its config; override single fields instead)")
         run = Run(args.runs_dir, args.name, lead)
         meta = run.stored()
         try:
             base = cfg.from_dict(meta["config"])
         except (KeyError, TypeError, tree.ConfigError) as e:
-            raise cli.UsageError(f"checkpoint {run.checkpoint} has an unreadable config ({e}); "
+            raise UsageError(f"checkpoint {run.checkpoint} has an unreadable config ({e}); "
                                  "it was written by another version") from None
         env_name = args.env or meta.get("env", base.env.scene)
         config = cli.configured(args, base)
@@ -102,7 +103,7 @@ def resolve(args, lead: bool = True) -> tuple[cfg.Config, str, Run]:
         env_name = args.env or config.env.scene
         run = Run(args.runs_dir, args.name or f"{env_name}-{time.strftime('%Y%m%d-%H%M%S')}", lead)
     if env_name == "toy" and config.train.select_scene_seeds and "train.select_scene_seeds" in given:
-        raise cli.UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
+        raise UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
     return config, env_name, run
 
 
@@ -153,9 +154,9 @@ def run(args) -> int:
     lead = jax.process_index() == 0
     config, env_name, run_ = resolve(args, lead)
     if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
-        raise cli.UsageError(f"--result-json {args.result_json}: its folder does not exist")
+        raise UsageError(f"--result-json {args.result_json}: its folder does not exist")
     if args.result_json:
-        cli.writable_file(args.result_json, f"--result-json {args.result_json}")
+        writable_file(args.result_json, f"--result-json {args.result_json}")
     preset = args.preset or ("" if args.resume else cfg.default_preset_name())
 
     def opening(resuming: bool, meta) -> None:

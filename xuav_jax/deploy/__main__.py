@@ -38,11 +38,12 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
-from xuav_jax.files import portable
-from xuav_jax.cli import OneLineParser, UsageError
+from xuav_jax.cli import OneLineParser
 from xuav_jax.deploy import UNITS, ZEROS
+from xuav_jax.errors import UsageError
 from xuav_jax.explain import attribution
 from xuav_jax.explain.attribution import DEFAULT_METHOD
+from xuav_jax.files import portable, remove_stale_temps, writable_file
 from xuav_jax.scenes.layout import WORKSPACE_HALF
 from xuav_jax.sim.features import OMEGA_MAX, V_MAX
 
@@ -168,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
-    out = cli.writable_file(args.out) if args.out else None
+    out = writable_file(args.out) if args.out else None
     command = cli.command("xuav_jax.deploy", args)
     if not args.image and (args.units or args.zeros):
         raise UsageError("--units and --zeros describe the file of --image (rendered frames are float metres, inf for nothing)")
@@ -221,7 +222,7 @@ def _write(out: Path | None, payload: dict) -> None:
     from xuav_jax.files import atomic_write_bytes
 
     out.parent.mkdir(parents=True, exist_ok=True)
-    cli.remove_stale_temps(out)
+    remove_stale_temps(out)
     atomic_write_bytes(out, (json.dumps(payload, indent=2) + "\n").encode())
     print(f"(wrote {out})")
 

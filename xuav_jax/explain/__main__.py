@@ -29,8 +29,9 @@ import sys
 from pathlib import Path
 
 from xuav_jax import cli
-from xuav_jax.cli import OneLineParser, UsageError
+from xuav_jax.cli import OneLineParser
 from xuav_jax.config import Config
+from xuav_jax.errors import UsageError
 from xuav_jax.explain import distinguishable_windows, explain_window, nearest_windows
 from xuav_jax.explain import attribution
 from xuav_jax.explain.attribution import get_method, make_attribution
@@ -45,7 +46,7 @@ from xuav_jax.explain.visual import (
     vacant_cells,
     visual_rgb,
 )
-from xuav_jax.files import atomic_write_bytes, portable
+from xuav_jax.files import atomic_write_bytes, portable, remove_stale_temps, writable_folder
 from xuav_jax.flight import policy
 from xuav_jax.scenes.layout import SCENE_KINDS
 from xuav_jax.sim.env import EnvConfig, make_env
@@ -85,7 +86,7 @@ def _run(args) -> int:
     k = args.episode
     base = Path("runs") / "explain" / args.scene
     out = Path(args.out) if args.out else base / (f"ep{k}" if args.window is None else f"ep{k}_w{args.window}")
-    cli.writable_folder(out)  # before the recording is read or re-flown; made when the first file is written
+    writable_folder(out)  # before the recording is read or re-flown; made when the first file is written
     method = get_method(args.method)
     layout = env_config.camera.layout
     if method.uses_reference:
@@ -193,7 +194,7 @@ def _make(out: Path, name: str) -> None:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UsageError(f"cannot write to {out}: {err.strerror}") from None
-    cli.remove_stale_temps(out / name)
+    remove_stale_temps(out / name)
 
 
 if __name__ == "__main__":

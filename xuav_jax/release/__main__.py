@@ -26,10 +26,11 @@ from pathlib import Path
 
 from xuav_jax import cli
 from xuav_jax import config as cfg
+from xuav_jax.errors import UsageError
 from xuav_jax.flight.policy import default_policy
 from xuav_jax.flight.table import format_table
 from xuav_jax.interop.onnx_export import export
-from xuav_jax.files import atomic_write_bytes
+from xuav_jax.files import atomic_write_bytes, remove_stale_temps, writable_file, writable_folder
 from xuav_jax.release import pages, runs, seeds
 from xuav_jax.release.recipe import ROWS, markdown
 from xuav_jax.release.ship import ship
@@ -108,7 +109,7 @@ def _seeds(args) -> int:
     config = cli.configured(args, cfg.preset(args.preset))
     run = Run(args.runs_dir, args.name or f"seeds-{args.preset}")
     out = Path(args.out or Path("results") / f"seeds_{args.preset}_recipe")
-    cli.writable_file(out.with_suffix(".json"))
+    writable_file(out.with_suffix(".json"))
     try:
         result = seeds.run_seeds(config, args.preset, args.overrides, args.seeds, args.episodes, run, out,
                                  cli.command("xuav_jax.release", args), rows=ROWS[args.rows], log=_log)
@@ -124,7 +125,7 @@ def _seeds(args) -> int:
 
 def _runs(args) -> int:
     out = Path(args.out)
-    cli.writable_folder(out.parent)
+    writable_folder(out.parent)
     result = runs.score_runs([Path(r) for r in args.runs], args.episodes, out, cli.command("xuav_jax.release", args),
                              rows=ROWS[args.rows], log=_log)
     print(markdown(result, runs.TRAINING))
@@ -132,8 +133,8 @@ def _runs(args) -> int:
 
 
 def _export(args) -> int:
-    out = cli.writable_file(Path(args.onnx))  # before any work: export writes it whole, or nothing
-    cli.remove_stale_temps(out)
+    out = writable_file(Path(args.onnx))  # before any work: export writes it whole, or nothing
+    remove_stale_temps(out)
     done = export(args.policy, out)
     print(f"wrote {done['onnx']} ({done['bytes']:,} bytes): the deterministic policy of {done['policy']} "
           f"(sha256 {done['policy_sha256'][:12]}); inputs, outputs and units in its metadata and docs/interop.md")
@@ -147,7 +148,7 @@ def _pages(args) -> int:
         try:
             text = pages.render(page, path.read_text(), root)
         except (OSError, ValueError, KeyError) as e:
-            raise cli.UsageError(f"cannot make {path}'s blocks: {e}") from None
+            raise UsageError(f"cannot make {path}'s blocks: {e}") from None
         atomic_write_bytes(path, text.encode())
         print(f"wrote {path}: " + ", ".join(name for where, name in pages.BLOCKS if where == page))
     return 0

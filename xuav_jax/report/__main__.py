@@ -23,8 +23,9 @@ import time
 from pathlib import Path
 
 from xuav_jax import cli
-from xuav_jax.cli import OneLineParser, UsageError
-from xuav_jax.files import portable
+from xuav_jax.cli import OneLineParser
+from xuav_jax.errors import UsageError
+from xuav_jax.files import portable, remove_stale_temps, writable_file
 from xuav_jax.scenes.layout import SCENE_KINDS
 
 OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
@@ -65,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _writable(path: Path) -> Path:
     """``path`` if it can be written (its folder made if missing); else a UsageError naming it.
     Creates nothing: :func:`_make` makes the folder once every input has been checked."""
-    return cli.writable_file(path)
+    return writable_file(path)
 
 
 def _make(path: Path) -> Path:
@@ -74,7 +75,7 @@ def _make(path: Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UsageError(f"cannot write {path}: {e.strerror}") from None
-    cli.remove_stale_temps(path)
+    remove_stale_temps(path)
     return path
 
 

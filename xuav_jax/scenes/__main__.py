@@ -15,7 +15,8 @@ import numpy as np
 from xuav_jax import cli
 from xuav_jax._quiet import mujoco
 from xuav_jax.config import Config
-from xuav_jax.files import atomic_write_bytes
+from xuav_jax.errors import UsageError
+from xuav_jax.files import atomic_write_bytes, remove_stale_temps, writable_file
 from xuav_jax.scenes import SCENE_KINDS, generate, scene_xml
 from xuav_jax.scenes.layout import WORKSPACE_HALF
 from xuav_jax.scenes.loading import SceneError, load_model
@@ -42,17 +43,17 @@ def run(args) -> int:
     if args.check:
         return check(args.check, env)
     if args.overrides:
-        raise cli.UsageError("env settings are read by --check only; a generated scene depends on --kind and --seed alone")
+        raise UsageError("env settings are read by --check only; a generated scene depends on --kind and --seed alone")
     if args.kind is None or args.out is None:
-        raise cli.UsageError("--kind and --out are required (or use --check PATH)")
-    out = cli.writable_file(args.out)  # before the work; made whole or not at all
+        raise UsageError("--kind and --out are required (or use --check PATH)")
+    out = writable_file(args.out)  # before the work; made whole or not at all
     xml = scene_xml(args.kind, args.seed)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        cli.remove_stale_temps(out)
+        remove_stale_temps(out)
         atomic_write_bytes(out, xml.encode())
     except OSError as e:
-        raise cli.UsageError(f"cannot write {args.out}: {e.strerror}") from None
+        raise UsageError(f"cannot write {args.out}: {e.strerror}") from None
     n = len(generate(args.kind, args.seed).primitives)
     print(f"wrote {args.out} ({args.kind}, seed {args.seed}, {n} obstacle geoms)")
     return 0

@@ -10,12 +10,13 @@ import sys
 from pathlib import Path
 
 from xuav_jax import cli
-from xuav_jax.cli import OneLineParser, UsageError
+from xuav_jax.cli import OneLineParser
 from xuav_jax.config import Config
+from xuav_jax.errors import UsageError
 from xuav_jax.explain import trust
 from xuav_jax.explain.attribution import METHODS
 from xuav_jax.explain.trust import BARS, RESULTS, SCENES, load_recordings, markdown, plot_curves, run_suite
-from xuav_jax.files import atomic_write_bytes
+from xuav_jax.files import atomic_write_bytes, remove_stale_temps, writable_folder
 
 MAX_WINDOWS_PER_SCENE = 20_000
 """the most windows per scene the suite takes (each window's steps are re-flown)"""
@@ -78,7 +79,7 @@ def _run(args) -> int:
     unknown = [m for m in args.methods if m not in METHODS]
     if unknown:
         raise UsageError(f"unknown method {unknown[0]!r}; valid: {', '.join(METHODS)}")
-    out_dir = cli.writable_folder(Path(args.out_dir))  # checked now, made when the results are in
+    out_dir = writable_folder(Path(args.out_dir))  # checked now, made when the results are in
     recs, checkpoint = load_recordings(args.scenes, args.recordings, args.checkpoint, env_config,
                                        notify=lambda message: print(message, file=sys.stderr))
     report = run_suite(recs, checkpoint, args.methods, env_config, windows_per_scene=args.windows_per_scene,
@@ -91,7 +92,7 @@ def _run(args) -> int:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UsageError(f"cannot write to {out_dir}: {e.strerror}") from None
-    cli.remove_stale_temps(stem.with_suffix(".json"), stem.with_suffix(".md"))
+    remove_stale_temps(stem.with_suffix(".json"), stem.with_suffix(".md"))
     atomic_write_bytes(stem.with_suffix(".json"), (json.dumps(report, indent=1) + "\n").encode())
     atomic_write_bytes(stem.with_suffix(".md"), markdown(report).encode())
     plot_curves(report, "deletion", out_dir / f"{args.tag}_deletion.png")
