@@ -54,7 +54,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xuav_jax.flight.recording import recording_mean  # noqa: F401  (the reference "mean" of a recording)
 from xuav_jax.sim import features
 
 
@@ -172,8 +171,9 @@ def reference_vector(name_or_values, recording_mean: np.ndarray,
                      layout: features.FeatureLayout | None = None) -> np.ndarray:
     """The reference (F,) float32: ``"mean"``, ``"vacant"`` or F numbers.
 
-    ``recording_mean`` (F,) is the mean of the explained recording's features (its size is F;
-    ``layout``, when given, names them in messages).  ``ValueError`` for an unknown name or a
+    ``recording_mean`` (F,) is the mean of the explained recording's features
+    (:func:`xuav_jax.flight.recording.recording_mean`; its size is F; ``layout``, when given,
+    names them in messages).  ``ValueError`` for an unknown name or a
     vector that is not F finite numbers.
     """
     mean = np.asarray(recording_mean, np.float64)
