@@ -34,34 +34,22 @@ from xuav_jax import config as cfg
 from xuav_jax.errors import UsageError
 from xuav_jax.files import atomic_write_bytes, writable_file
 from xuav_jax.sac.run import Run, check_name
-from xuav_jax.scenes.layout import SCENE_KINDS
 
 PROCESS_START = time.perf_counter()
 RATE = {"cpu": 3500.0}
 """env-steps/s of a preset's training on its machine, evaluations included, for the estimate
 printed up front (2-core CPU: 720k env steps in 623 s, results/train_cpu_720k.json)"""
-REPLACED = {
-    "--random-start-near": "--start-clearance-max M --start-facing-obstacle",
-    "--eval-every-s": "--eval-every-steps N (evaluations follow env steps, so runs reproduce)",
-}
-"""flags that were renamed or removed, and what to use instead"""
-
-
-def _toy(text: str) -> str:
-    """argparse type of ``--env``: the toy env; a scene kind is ``--scene`` now."""
-    if text == "toy":
-        return text
-    if text in SCENE_KINDS:
-        raise argparse.ArgumentTypeError(f"--env {text} is replaced by --scene {text} (--env names the toy env only)")
-    raise argparse.ArgumentTypeError(f"--env takes only 'toy' (a scene: --scene {'|'.join(SCENE_KINDS)}), got {text!r}")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Run options, then one flag per leaf of the config tree (by path, and by name where unique)."""
+    # allow_abbrev=False: with one flag per config leaf, a prefix (a renamed flag among them:
+    # --eval-every-s of --eval-every-steps) would silently set another field; it is refused instead
     p = cli.OneLineParser(prog="python -m xuav_jax.train", usage="python -m xuav_jax.train [options] (--help lists every config field)",
-                          description="Train SAC on the UAV navigation env (or the toy env). Config flags default to the preset's values.")
+                          description="Train SAC on the UAV navigation env (or the toy env). Config flags default to the preset's values.",
+                          allow_abbrev=False)
     run = p.add_argument_group("run")
-    run.add_argument("--env", type=_toy, default=None, metavar="toy",
+    run.add_argument("--env", choices=("toy",), default=None, metavar="toy",
                      help="train on the toy env instead of a scene (the scene is --scene / --env.scene)")
     run.add_argument("--preset", default=None, help=f"config preset: {', '.join(cfg.PRESETS)} (default: from jax.default_backend())")
     run.add_argument("--name", default=None, help="run name; files go to <runs-dir>/<name>/ (default: <scene or toy>-<date>-<time>)")
@@ -193,11 +181,6 @@ def run(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    for old, new in REPLACED.items():
-        if any(a == old or a.startswith(old + "=") for a in argv):
-            print(f"error: {old} is replaced by {new} (see --help)", file=sys.stderr)
-            return 2
     return cli.main(run, build_parser(), argv)
 
 
