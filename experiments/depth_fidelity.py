@@ -44,7 +44,7 @@ import numpy as np
 RESULTS = Path(__file__).resolve().parent / "results"
 
 from xuav_jax.files import portable_command  # noqa: E402
-from xuav_jax.sim.depth_reference import DenseReference, camera_world, compare, feature_depths, witness  # noqa: E402,F401
+from tests.depth_reference import DenseReference, camera_world, compare, feature_depths, witness  # noqa: E402,F401
 
 
 def flight_poses(env, episodes: int, poses: int, seed: int):

@@ -7,13 +7,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from depth_reference import DenseReference, feature_depths, witness
 from reference import surface_distance
 
 from xuav_jax._quiet import mujoco
 from xuav_jax.scenes.layout import Layout, Primitive
 from xuav_jax.scenes.mjcf import layout_to_xml
 from xuav_jax.sim import depth
-from xuav_jax.sim.depth_reference import DenseReference, feature_depths, witness
 
 
 

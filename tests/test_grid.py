@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from depth_reference import DenseReference, compare, feature_depths, witness
 
 from xuav_jax import tree
 from xuav_jax.explain import explain_window
@@ -16,7 +17,6 @@ from xuav_jax.explain.attribution import make_window_gradients
 from xuav_jax.explain.text import explanation_line
 from xuav_jax.explain.visual import VisualConfig, segments, visual_rgb
 from xuav_jax.sim import depth, features
-from xuav_jax.sim.depth_reference import DenseReference, compare, feature_depths, witness
 from xuav_jax.sim.features import FeatureLayout
 
 GRIDS = [(3, 3), (5, 5), (7, 7), (3, 7)]
@@ -93,7 +93,7 @@ def test_exact_camera_matches_a_dense_reference(rows, cols, suburban_env):
     """Within 0.1 m of a dense mj_multiRay reference in >= 99% of cells and nothing within 10 m
     read vacant, at poses facing obstacles.  Where the exact camera reads nearer than every dense
     ray, a witness ray at the exact depth lowers the reference (the dense rays stepped over a
-    sliver: :func:`xuav_jax.sim.depth_reference.witness`, as ``experiments.depth_fidelity``'s
+    sliver: :func:`depth_reference.witness`, as ``experiments.depth_fidelity``'s
     refined reference); the exact camera is never deeper.  The culling tables do not depend on
     the grid: the env's are reused."""
     cfg = _camera(rows, cols)

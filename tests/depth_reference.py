@@ -4,8 +4,10 @@ camera reads nearer than the reference (it must find the obstacle there).
 
 The exact camera (:func:`xuav_jax.sim.depth.grid_features`, ``method='exact'``) is a minimum over
 every point of a cell, so it is never deeper than any reference ray; the tests check the default
-observation against this reference (``tests/test_depth_exact.py``) and
-``python -m experiments.depth_fidelity`` measures it on poses from flight.
+observation and every grid against this reference (``tests/test_depth_exact.py``,
+``tests/test_grid.py``) and ``python -m experiments.depth_fidelity`` measures it on poses from
+flight (``from tests.depth_reference import ...``).  It lives with the tests, as
+``tests/reference.py`` does: the package ships no code that only checks the package.
 """
 
 from __future__ import annotations
