@@ -1,3 +1,9 @@
+"""Is an evaluation's episode, flown alone, the same flight?  ``python -m experiments.batch_probe N K[,K...]``
+flies episodes ``K`` alone (their keys ``split(PRNGKey(0), N)[K]``, the policy on a batch of
+those rows) and the ``N``-episode evaluation, and prints per episode whether the observations,
+actions and poses are the same bits.  Record: ``experiments/results/explain_flights/``
+(``batch_probe.out``; it was run as ``experiments/results/explain_flights/batch_probe.py``).
+"""
 import time, sys
 t0 = time.perf_counter()
 import jax, numpy as np

@@ -1,3 +1,9 @@
+"""``flight.table.fly_episodes`` (the env steps one episode alone, the policy sees it at its row
+of the evaluation's batch) against the evaluation: ``python -m experiments.fly_alone_probe N K[,K...]``.
+Record: ``experiments/results/explain_flights/`` (``fly_alone_probe.out``; it was run as
+``experiments/results/explain_flights/fly_alone_probe.py``).  ``fly_episodes`` was withdrawn
+after this measurement (a087448): the script runs at the commit before it, 65e8026, only.
+"""
 import sys, time
 import numpy as np
 from xuav_jax.sim.env import EnvConfig, make_env

@@ -1,3 +1,8 @@
+"""Does the jitted policy's action for one row depend on the batch around it?
+``python -m experiments.policy_batch_probe`` compares row 2 of a 100-row batch with the same row
+in batches of 1-16 copies, and rows 0-7 alone.  Record: ``experiments/results/explain_flights/``
+(``policy_batch_probe.out``; it was run as ``experiments/results/explain_flights/policy_batch_probe.py``).
+"""
 import jax, jax.numpy as jnp, numpy as np
 from xuav_jax.flight import policy as policies
 from xuav_jax.flight import recording
