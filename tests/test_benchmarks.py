@@ -4,7 +4,8 @@ The benchmarks compile the env step (and the trainer) like the GPU calls do, so 
 config call or a renamed field fails here rather than on a lent machine.  The envs are built
 once for the file (building one takes seconds; ``make_env`` is memoised on its config), and
 the ``make bench`` test, in a subprocess, reuses the in-process test's compiled programs
-through the run's shared compilation cache (tests/conftest.py).
+through the run's shared compilation cache (tests/conftest.py).  They are ``slow`` (``make
+test`` runs them, ``make test-fast`` does not): experiments/ stays out of the fast set.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ import pytest
 
 import xuav_jax.sim.env as env_module
 from experiments import bench_env, bench_sac, profile_step
+
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # research scripts at a tiny size (experiments/ stays out of the fast set)
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_BENCH = ["--envs", "2", "--scan", "2", "--min-seconds", "0"]
@@ -122,10 +125,9 @@ def test_gpu_call_benchmark_flags_exist():
     assert any(name == "bench_env" for _, name in checked), "no GPU call runs bench_env"
 
 
-@pytest.mark.slow
-@pytest.mark.end_to_end  # make bench as a user runs it (make, not python, in the subprocess)
 def test_make_bench_runs_exact_then_rays(tmp_path):
-    """``make bench``'s own command line (ARGS at a tiny size), brute force included, as a user runs it."""
+    """``make bench``'s own command line (ARGS at a tiny size), brute force included, as a user runs
+    it (make, not python, in the subprocess)."""
     out = tmp_path / "bench.json"
     args = " ".join(TINY_BENCH + ["--bruteforce-envs", "2", "--out", str(out)])
     # -o: take the installed venv as it is (never reinstall into the shared checkout's venv)

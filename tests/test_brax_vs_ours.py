@@ -11,6 +11,7 @@ import pytest
 
 from experiments import brax_vs_ours
 
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # a research script at a tiny size (experiments/ stays out of the fast set)
 
 TINY_OURS = [  # 80 env steps per call, an evaluation every 160
     "env.max_steps=20", "env.layouts=1", "train.num_envs=8", "train.iterations_per_call=10", "train.updates_per_iteration=1",
@@ -20,9 +21,8 @@ TINY_OURS = [  # 80 env steps per call, an evaluation every 160
 ]
 
 
-@pytest.mark.slow
-@pytest.mark.end_to_end  # three trainers compile and train in-process
 def test_brax_vs_ours_runs_each_learner_for_the_budget(tmp_path, capsys):
+    """Three trainers compile and train in-process."""
     out = tmp_path / "bvo.json"
     argv = ["--smoke", "--budget-s", "3", "--episodes", "4", "--ppo-resets-per-eval", "1", "--sac-eval-every", "64",
             "--runs-dir", str(tmp_path / "runs"), "--out", str(out)]

@@ -166,3 +166,30 @@ def test_library_modules_neither_print_nor_parse():
                     a.name == "argparse" for a in node.names) or (isinstance(node, ast.ImportFrom) and node.module == "argparse"):
                 bad.append(f"xuav_jax/{rel}.py:{node.lineno} imports argparse")
     assert not bad, "library modules that print or parse:\n" + "\n".join(bad)
+
+
+def _marks_slow(decorators) -> bool:
+    return any("slow" in ast.unparse(d) for d in decorators)
+
+
+def test_fast_tests_import_no_experiments():
+    """``experiments/`` is research (docs/experiments.md): a test that imports it is ``slow``
+    (its module's ``pytestmark``, or the test's own mark for an import inside it), so
+    ``make test-fast`` never loads a research script."""
+    bad = []
+    for path in sorted(Path(__file__).parent.glob("test_*.py")):
+        module = ast.parse(path.read_text())
+        slow_module = any(isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "pytestmark" for t in n.targets)
+                          and "slow" in ast.unparse(n.value) for n in module.body)
+
+        def visit(node, slow):
+            for child in ast.iter_child_nodes(node):
+                inner = slow or isinstance(child, (ast.FunctionDef, ast.ClassDef)) and _marks_slow(child.decorator_list)
+                names = ([a.name for a in child.names] if isinstance(child, ast.Import)
+                         else [child.module or ""] if isinstance(child, ast.ImportFrom) else [])
+                if any(n == "experiments" or n.startswith("experiments.") for n in names) and not inner:
+                    bad.append(f"tests/{path.name}:{child.lineno}")
+                visit(child, inner)
+
+        visit(module, slow_module)
+    assert not bad, "fast tests that import experiments/ (mark them slow, or test package code):\n" + "\n".join(bad)

@@ -7,6 +7,8 @@ import pytest
 from experiments import grid_ablation, wind_recipe
 from xuav_jax.scenes.splits import TABLE_ROWS
 
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # research scripts' bookkeeping (experiments/ stays out of the fast set)
+
 
 def _rows(calm, wind, shipped_calm=1.0, shipped_wind=1.0):
     return [{"scene": s, "scene_seed": k, "calm": {"seeds": list(calm), "shipped": shipped_calm},
