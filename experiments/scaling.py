@@ -50,6 +50,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from xuav_jax import cli
+
 RESULTS = Path(__file__).resolve().parent / "results"
 SUCCESS_TARGET = 0.95
 NO_STEP_CAP = 10**12  # --total-env-steps: the time budget alone stops a run
@@ -57,11 +59,6 @@ OOM_MARKERS = ("RESOURCE_EXHAUSTED", "out of memory", "Out of memory", "OOM")
 # settings that must agree for --merge to combine rows of two invocations
 MERGE_KEYS = ("envs_per_device_requested", "train", "preset", "train_budget_s", "eval_every_steps", "train_envs_per_device",
               "batch_per_device", "replay_per_device", "train_args", "bench_args", "platform", "device_kind")
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line on stderr, exit status 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def _counts(text: str) -> list[int]:
@@ -75,26 +72,6 @@ def _counts(text: str) -> list[int]:
     return sorted(set(vals))
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0 or math.isinf(v):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return v
-
-
 def _split_args(text: str) -> list[str]:
     try:
         return shlex.split(text)
@@ -103,24 +80,24 @@ def _split_args(text: str) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m experiments.scaling", description=__doc__.split("\n\n")[0])
+    p = cli.OneLineParser(prog="python -m experiments.scaling", description=__doc__.split("\n\n")[0])
     p.add_argument("--devices", type=_counts, default="1,2,4,8", metavar="N,N,...",
                    help="comma-separated device counts; counts above jax.device_count() are skipped (default 1,2,4,8)")
-    p.add_argument("--envs-per-device", type=_positive_int, default=16384, metavar="E",
+    p.add_argument("--envs-per-device", type=cli.integer(1, what="--envs-per-device"), default=16384, metavar="E",
                    help="env count per device of the throughput benchmark (halved on out-of-memory; default 16384)")
-    p.add_argument("--min-envs-per-device", type=_positive_int, default=None, metavar="E",
+    p.add_argument("--min-envs-per-device", type=cli.integer(1, what="--min-envs-per-device"), default=None, metavar="E",
                    help="stop halving --envs-per-device below this (default: 1024, or E if smaller)")
-    p.add_argument("--train-budget-s", type=_positive_float, default=300.0, metavar="S",
+    p.add_argument("--train-budget-s", type=cli.number(0, "--train-budget-s", inclusive=False), default=300.0, metavar="S",
                    help="wall-clock budget of each training run (default 300)")
-    p.add_argument("--eval-every-steps", type=_positive_int, default=500_000, metavar="N",
+    p.add_argument("--eval-every-steps", type=cli.integer(1, what="--eval-every-steps"), default=500_000, metavar="N",
                    help="env steps between deterministic evaluations during training (default 500000)")
     p.add_argument("--no-train", action="store_true", help="throughput only: skip the training runs")
     p.add_argument("--preset", default="gpu", help="training preset scaled to the device count: gpu (default) or cpu")
-    p.add_argument("--train-envs-per-device", type=_positive_int, default=None, metavar="E",
+    p.add_argument("--train-envs-per-device", type=cli.integer(1, what="--train-envs-per-device"), default=None, metavar="E",
                    help="training envs per device (default: the preset's num_envs, 1024 for gpu)")
-    p.add_argument("--batch-per-device", type=_positive_int, default=None, metavar="B",
+    p.add_argument("--batch-per-device", type=cli.integer(1, what="--batch-per-device"), default=None, metavar="B",
                    help="SAC batch per device (default: the preset's batch_size, 4096 for gpu)")
-    p.add_argument("--replay-per-device", type=_positive_int, default=None, metavar="R",
+    p.add_argument("--replay-per-device", type=cli.integer(1, what="--replay-per-device"), default=None, metavar="R",
                    help="replay rows per device, rounded up to a multiple of the training envs per device "
                         "(default: the preset's replay_capacity, 2097152 for gpu)")
     p.add_argument("--train-args", type=_split_args, default="", metavar="'FLAGS'",

@@ -50,8 +50,8 @@ def test_train_flags_scale_with_devices_and_keep_replay_a_multiple_of_envs():
 @pytest.mark.parametrize("argv, message", [
     (["--devices", "0"], "integers >= 1"),
     (["--devices", "1,two"], "comma-separated integers"),
-    (["--envs-per-device", "x"], "expected an integer"),
-    (["--train-budget-s", "-1"], "must be > 0"),
+    (["--envs-per-device", "x"], "--envs-per-device must be an integer >= 1"),
+    (["--train-budget-s", "-1"], "--train-budget-s must be a finite number > 0"),
     (["--preset", "tpu"], "unknown preset"),
     (["--envs-per-device", "64", "--min-envs-per-device", "128"], "--min-envs-per-device"),
     (["--bogus"], "unrecognized arguments"),
