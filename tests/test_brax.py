@@ -134,3 +134,27 @@ def test_the_stack_needs_no_patch_and_refuses_what_it_cannot_do(env):
     assert callable(jax.device_put_replicated)
     with pytest.raises(ValueError, match="randomization_fn is not supported"):
         wrap_for_brax_training(env, episode_length=10, randomization_fn=lambda sys, rng: (sys, None))
+
+
+def test_the_fresh_reset_leaves_the_state_it_is_given_as_it_was():
+    """``BraxFreshReset.step`` is a pure function: where a state is done it restarts Brax's step
+    count in a new info dict; the state it was given keeps its own (run eagerly, where an update
+    in place would show)."""
+    from brax.envs.base import State
+
+    from xuav_jax.sim.wrappers import BraxFreshReset
+
+    class Counting:  # a stand-in for the vmapped stack below: each step adds one to Brax's step count
+        def reset(self, rng):
+            return State(pipeline_state=None, obs=jnp.zeros(1), reward=jnp.zeros(()), done=jnp.zeros(()), metrics={},
+                         info={"rng": rng, "steps": jnp.zeros(())})
+
+        def step(self, state, action):
+            return state.replace(info={**state.info, "steps": state.info["steps"] + 1})
+
+    given = Counting().reset(jax.random.PRNGKey(0))
+    given = given.replace(done=jnp.array([1.0, 0.0]), obs=jnp.zeros((2, 1)), reward=jnp.zeros(2),
+                          info={"rng": jax.random.split(jax.random.PRNGKey(1), 2), "steps": jnp.array([3.0, 3.0])})
+    stepped = BraxFreshReset(Counting(), Counting()).step(given, jnp.zeros((2, 2)))
+    np.testing.assert_array_equal(stepped.info["steps"], [1.0, 4.0])  # the done env counted from 0 again
+    np.testing.assert_array_equal(given.info["steps"], [3.0, 3.0])

@@ -94,8 +94,9 @@ class BraxFreshReset(Wrapper):
         self._reset = jax.vmap(raw.reset)
 
     def step(self, state: State, action: jax.Array) -> State:
-        if "steps" in state.info:
-            state.info.update(steps=jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"]))
+        if "steps" in state.info:  # a new dict, as everywhere in the stack (Brax's own updates it in place)
+            steps = jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"])
+            state = state.replace(info={**state.info, "steps": steps})
         state = self.env.step(state.replace(done=jnp.zeros_like(state.done)), action)
         fresh = self._reset(state.info["rng"])
         done = state.done > 0
