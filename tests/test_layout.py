@@ -150,6 +150,18 @@ def test_no_package_file_over_500_lines():
     assert not long, f"package files over {MAX_LINES} lines (split them by job):\n" + "\n".join(long)
 
 
+MAX_FUNCTION_LINES = 120
+
+
+def test_no_package_function_over_120_lines():
+    """A function a reader follows in one sitting: the trainer is a program object of short
+    methods (``sac/training.py``), not one 290-line closure."""
+    long = [f"xuav_jax/{p.relative_to(ROOT)}:{node.lineno} {node.name}: {node.end_lineno - node.lineno + 1} lines"
+            for p in sorted(ROOT.rglob("*.py")) for node in ast.walk(ast.parse(p.read_text()))
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES]
+    assert not long, f"package functions over {MAX_FUNCTION_LINES} lines (split them into named parts):\n" + "\n".join(long)
+
+
 def test_library_modules_neither_print_nor_parse():
     """A module of a room (``scenes/`` .. ``deploy/``) that is not its command (``__main__``) calls
     no ``print`` and imports no argparse (docs/package.md); the ground floor (``signals`` reports a
