@@ -163,7 +163,7 @@ def test_no_package_function_over_120_lines():
 
 
 def test_library_modules_neither_print_nor_parse():
-    """A module of a room (``scenes/`` .. ``deploy/``) that is not its command (``__main__``) calls
+    """A module of a room (``scenes/`` .. ``release/``) that is not its command (``__main__``) calls
     no ``print`` and imports no argparse (docs/package.md); the ground floor (``signals`` reports a
     stop in one line) and the commands are the floors that may."""
     bad = []
