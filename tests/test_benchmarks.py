@@ -4,7 +4,8 @@ The benchmarks compile the env step (and the trainer) like the GPU calls do, so 
 config call or a renamed field fails here rather than on a lent machine.  The envs are built
 once for the file (building one takes seconds; ``make_env`` is memoised on its config), and
 the ``make bench`` test, in a subprocess, flies one camera only: what each camera and brute force
-give is the in-process test's.
+give is the in-process test's.  They are ``slow`` (``make test`` runs them, ``make test-fast``
+does not): experiments/ stays out of the fast set.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ import pytest
 
 import xuav_jax.sim.env as env_module
 from experiments import bench_env, bench_sac, profile_step
+
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # research scripts at a tiny size (experiments/ stays out of the fast set)
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_BENCH = ["--envs", "2", "--scan", "2", "--min-seconds", "0"]
@@ -125,8 +128,6 @@ def test_gpu_call_benchmark_flags_exist():
     assert any(name == "bench_env" for _, name in checked), "no GPU call runs bench_env"
 
 
-@pytest.mark.slow
-@pytest.mark.end_to_end  # make bench as a user runs it (make, not python, in the subprocess)
 def test_make_bench_passes_its_args_to_the_benchmark(tmp_path):
     """``make bench ARGS=...`` runs ``experiments.bench_env`` with the user's arguments, as a user runs
     it (one camera, no brute force: what each camera and brute force give is the in-process test's)."""

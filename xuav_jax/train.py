@@ -31,36 +31,25 @@ from pathlib import Path
 
 from xuav_jax import cli, tree
 from xuav_jax import config as cfg
-from xuav_jax.files import atomic_write_bytes
+from xuav_jax.errors import UsageError
+from xuav_jax.files import atomic_write_bytes, writable_file
 from xuav_jax.sac.run import Run, check_name
-from xuav_jax.scenes.layout import SCENE_KINDS
 
 PROCESS_START = time.perf_counter()
 RATE = {"cpu": 3500.0}
 """env-steps/s of a preset's training on its machine, evaluations included, for the estimate
 printed up front (2-core CPU: 720k env steps in 623 s, results/train_cpu_720k.json)"""
-REPLACED = {
-    "--random-start-near": "--start-clearance-max M --start-facing-obstacle",
-    "--eval-every-s": "--eval-every-steps N (evaluations follow env steps, so runs reproduce)",
-}
-"""flags that were renamed or removed, and what to use instead"""
-
-
-def _toy(text: str) -> str:
-    """argparse type of ``--env``: the toy env; a scene kind is ``--scene`` now."""
-    if text == "toy":
-        return text
-    if text in SCENE_KINDS:
-        raise argparse.ArgumentTypeError(f"--env {text} is replaced by --scene {text} (--env names the toy env only)")
-    raise argparse.ArgumentTypeError(f"--env takes only 'toy' (a scene: --scene {'|'.join(SCENE_KINDS)}), got {text!r}")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Run options, then one flag per leaf of the config tree (by path, and by name where unique)."""
+    # allow_abbrev=False: with one flag per config leaf, a prefix (a renamed flag among them:
+    # --eval-every-s of --eval-every-steps) would silently set another field; it is refused instead
     p = cli.OneLineParser(prog="python -m xuav_jax.train", usage="python -m xuav_jax.train [options] (--help lists every config field)",
-                          description="Train SAC on the UAV navigation env (or the toy env). Config flags default to the preset's values.")
+                          description="Train SAC on the UAV navigation env (or the toy env). Config flags default to the preset's values.",
+                          allow_abbrev=False)
     run = p.add_argument_group("run")
-    run.add_argument("--env", type=_toy, default=None, metavar="toy",
+    run.add_argument("--env", choices=("toy",), default=None, metavar="toy",
                      help="train on the toy env instead of a scene (the scene is --scene / --env.scene)")
     run.add_argument("--preset", default=None, help=f"config preset: {', '.join(cfg.PRESETS)} (default: from jax.default_backend())")
     run.add_argument("--name", default=None, help="run name; files go to <runs-dir>/<name>/ (default: <scene or toy>-<date>-<time>)")
@@ -83,15 +72,15 @@ def resolve(args, lead: bool = True) -> tuple[cfg.Config, str, Run]:
     given = {a.partition("=")[0].strip() for a in args.overrides}
     if args.resume:
         if args.name is None:
-            raise cli.UsageError("--resume needs --name of the run to continue")
+            raise UsageError("--resume needs --name of the run to continue")
         if args.preset is not None:
-            raise cli.UsageError("--preset cannot be combined with --resume (the run keeps its config; override single fields instead)")
+            raise UsageError("--preset cannot be combined with --resume (the run keeps its config; override single fields instead)")
         run = Run(args.runs_dir, args.name, lead)
         meta = run.stored()
         try:
             base = cfg.from_dict(meta["config"])
         except (KeyError, TypeError, tree.ConfigError) as e:
-            raise cli.UsageError(f"checkpoint {run.checkpoint} has an unreadable config ({e}); "
+            raise UsageError(f"checkpoint {run.checkpoint} has an unreadable config ({e}); "
                                  "it was written by another version") from None
         env_name = args.env or meta.get("env", base.env.scene)
         config = cli.configured(args, base)
@@ -102,7 +91,7 @@ def resolve(args, lead: bool = True) -> tuple[cfg.Config, str, Run]:
         env_name = args.env or config.env.scene
         run = Run(args.runs_dir, args.name or f"{env_name}-{time.strftime('%Y%m%d-%H%M%S')}", lead)
     if env_name == "toy" and config.train.select_scene_seeds and "train.select_scene_seeds" in given:
-        raise cli.UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
+        raise UsageError("--select-scene-seeds needs a scene env (suburban or urban), not toy")
     return config, env_name, run
 
 
@@ -153,9 +142,9 @@ def run(args) -> int:
     lead = jax.process_index() == 0
     config, env_name, run_ = resolve(args, lead)
     if args.result_json and not Path(args.result_json).resolve().parent.is_dir():
-        raise cli.UsageError(f"--result-json {args.result_json}: its folder does not exist")
+        raise UsageError(f"--result-json {args.result_json}: its folder does not exist")
     if args.result_json:
-        cli.writable_file(args.result_json, f"--result-json {args.result_json}")
+        writable_file(args.result_json, f"--result-json {args.result_json}")
     preset = args.preset or ("" if args.resume else cfg.default_preset_name())
 
     def opening(resuming: bool, meta) -> None:
@@ -192,11 +181,6 @@ def run(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    for old, new in REPLACED.items():
-        if any(a == old or a.startswith(old + "=") for a in argv):
-            print(f"error: {old} is replaced by {new} (see --help)", file=sys.stderr)
-            return 2
     return cli.main(run, build_parser(), argv)
 
 
