@@ -50,6 +50,10 @@ def files(tmp_path_factory, small_recording):
         "outcome_9": {"outcome": _poke(rec["outcome"], (1,), 9)},
         "outcome_negative": {"outcome": _poke(rec["outcome"], (0,), -1)},
         "float_lengths": {"length": rec["length"].astype(np.float32)},
+        "scene_mars": {"scene": np.array("mars")},
+        "scene_seed_2_40": {"scene_seed": np.array(2**40)},
+        "depth_1e30": {"obs": _poke(rec["obs"], (1, 2, 3), 1e30)},
+        "action_50": {"action": _poke(rec["action"], (2, 1, 0), 50.0)},
     }.items():
         np.savez(d / f"{name}.npz", **{**rec, **values})
     if rec["length"].min() < steps:  # a NaN past a flight's last step is padding nobody reads: still a recording
@@ -66,7 +70,22 @@ def files(tmp_path_factory, small_recording):
                         "zero": np.zeros((36, 64)), "mm": np.full((36, 64), 8000, np.uint16),
                         "mm_float": np.full((36, 64), 8000.0), "holes": np.where(np.eye(36, 64) > 0, 0.0, 8.0)}.items():
         np.save(d / f"depth_{name}.npy", image)  # 64 x 36 depth images for python -m xuav_jax.deploy --image
+    (d / "depth_bomb.png").write_bytes(_png_header(20000, 20000))  # a "bomb": 400 M pixels claimed, none there
     return d
+
+
+def _png_header(width: int, height: int) -> bytes:
+    """A 16-bit grayscale PNG of ``width`` x ``height`` whose pixel data is cut after a few rows:
+    what Pillow reads as a decompression bomb from its header (a whole one of zeros is a few hundred kB)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 16, 0, 0, 0, 0)
+    rows = zlib.compress(bytes(4 * (2 * width + 1)))  # four rows of zeros, each with its filter byte
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", rows) + chunk(b"IEND", b"")
 
 
 def _poke(a: np.ndarray, at: tuple, value) -> np.ndarray:
@@ -135,7 +154,14 @@ def _run(module: str, argv: list[str], capsys, files: Path, tmp_path: Path, monk
     return err[0]
 
 
+LONG_PATH = "{files}/" + "/".join(["d" * 200] * 25)
+"""a path of 5,000 bytes: over PATH_MAX (4096), each name within NAME_MAX"""
+
 EVAL = [
+    (["--out", LONG_PATH], "longer than the 4096 (PATH_MAX) a path may have"),
+    (["--set", "env.wind.mean_speed=1e30"], "env.wind.mean_speed + speed_spread must be <= 30 m/s"),
+    (["--set", "env.wind.gust_intensity=1e30"], "env.wind.gust_intensity must be in [0, 30]"),
+    (["--set", "env.wind.gust_time_constant=0.01"], "env.wind.gust_time_constant must be >= the control step (0.1 s"),
     (["--out", "{files}/" + "n" * 300], "longer than the 255 a file system allows"),
     (["--checkpoint", "{files}/run_nan_weights/policy.msgpack"], "has non-finite weights"),
     (["--checkpoint", "{files}/run_huge_weights/policy.msgpack"], "above the 1000 no trained policy reaches"),
@@ -180,6 +206,12 @@ EVAL = [
 ]
 
 EXPLAIN = [
+    (["--recording", "{files}/scene_mars.npz"], "scene_mars.npz is of scene 'mars', not one of suburban, urban"),
+    (["--recording", "{files}/scene_seed_2_40.npz"], "has scene_seed 1099511627776, not -1 (the committed scene) or a layout"),
+    (["--recording", "{files}/depth_1e30.npz"], "has obs Depth_14 1e+30 at episode 2, step 1, outside the [0, 1] it can take"),
+    (["--recording", "{files}/action_50.npz"], "has action Velocity 50 at episode 1, step 2, outside the [-1, 1] it can take"),
+    (["--recording", LONG_PATH + "/episodes.npz"], "longer than the 4096 (PATH_MAX) a path may have"),
+    (["--episode", "5", "--episodes", "3"], "episode 5 is not in the 3 episodes the evaluation would fly (no recording at"),
     (["--recording", "{files}/no_episodes.npz"], "holds no episodes"),
     (["--recording", "{files}/good.npz", "--checkpoint", "{files}/run_nan_weights/policy.msgpack"], "was not flown by the weights"),
     (["--recording", "{files}/good.npz", "--episode", "9"], "episodes 0..3"),
@@ -221,6 +253,8 @@ EXPLAIN = [
 ]
 
 REPORT = [
+    (["--episode", "5", "--episodes", "3"], "episode 5 is not in the 3 episodes the evaluation would fly (no recording at"),
+    (["--recording", "{files}/action_50.npz"], "has action Velocity 50 at episode 1, step 2"),
     (["--recording", "{files}/no_episodes.npz"], "holds no episodes"),
     (["--recording", "{files}/good.npz", "--out", "{files}/" + "n" * 300 + ".html"], "longer than the 255 a file system allows"),
     (["--recording", "{files}/good.npz", "--out", "/dev/null"], "not a regular file"),
@@ -334,6 +368,10 @@ TRUST = [
 
 _IMAGE = ["--resolution", "64x36", "--goal", "120,0", "--odometry", "0,0,0,3,0", "--image"]
 DEPLOY = [
+    (_IMAGE + ["{files}/depth_bomb.png"], "depth_bomb.png is 20000x20000 pixels; a depth image read is at most 16384 a side"),
+    (["--replay", "{files}/scene_mars.npz"], "scene_mars.npz is of scene 'mars'"),
+    (["--replay", "{files}/scene_seed_2_40.npz"], "has scene_seed 1099511627776"),
+    (["--replay", "{files}/action_50.npz"], "has action Velocity 50 at episode 1, step 2"),
     (["--resolution", "64x36", "--goal", "120,0", "--odometry", "0,0,0,1e308,0", "--image", "{files}/depth_ok.npy"],
      "--odometry: value 4 (1e+308) must be in [0, 16]"),
     (["--resolution", "64x36", "--goal", "1e308,0", "--odometry", "0,0,0,3,0", "--image", "{files}/depth_ok.npy"],
@@ -492,6 +530,7 @@ def test_eval_removes_what_a_killed_write_left(tmp_path, capsys, files):
     out = tmp_path / "eval"
     out.mkdir()
     (out / ".episodes.npz.abc123.tmp").write_bytes(b"half a recording")
+    (out / ".topview.png.abc123.tmp").write_bytes(b"half a figure")
     (out / "notes.tmp").write_text("not ours")
     assert importlib.import_module("xuav_jax.eval").main(["--out", str(out), "--checkpoint", str(files / "not_a_policy.msgpack")]) == 2
     capsys.readouterr()

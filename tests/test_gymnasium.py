@@ -175,7 +175,7 @@ BAD_CALLS = [
     (lambda e, v: e.reset(seed=2**32), "a seed must be an integer in [0, 4294967295]"),
     (lambda e, v: e.reset(seed=1.5), "a seed must be an integer"),
     (lambda e, v: e.reset(options={"episode": 2}), "pass seed= too"),
-    (lambda e, v: e.reset(seed=0, options={"episode": -1}), "options['episode'] must be an integer >= 0"),
+    (lambda e, v: e.reset(seed=0, options={"episode": -1}), "options['episode'] must be an integer in [0, 19999]"),
     (lambda e, v: e.reset(options={"colour": 1}), "unknown reset option(s) 'colour'"),
     (lambda e, v: v.reset(seed=[1, 2]), f"one per sub-env ({NUM_ENVS}), got 2"),
     (lambda e, v: v.reset(options={"reset_mask": np.ones(3, bool)}), "reset_mask'] must be a bool array"),
@@ -184,6 +184,13 @@ BAD_CALLS = [
     (lambda e, v: (e.reset(seed=0), e.step(np.array([np.nan, 0.0])))[-1], "actions must be finite"),
     (lambda e, v: (e.reset(seed=0), e.step("fast"))[-1], "actions must be numbers"),
     (lambda e, v: UavNavVectorEnv(0, e.nav), "num_envs must be an integer >= 1"),
+    (lambda e, v: e.reset(seed=0, options={"episode": 2**40}), "options['episode'] must be an integer in [0, 19999]"),
+    (lambda e, v: e.reset(seed=0, options=[("episode", 1)]), "options must be a dict (valid key: 'episode') or None, got list"),
+    (lambda e, v: e.reset(seed=0, options="episode"), "options must be a dict (valid key: 'episode') or None, got str"),
+    (lambda e, v: v.reset(seed=0, options="reset_mask"), "options must be a dict (valid key: 'reset_mask') or None, got str"),
+    (lambda e, v: (e.reset(seed=0), e.step(np.array([0.5 + 1j, 0.0])))[-1], "real (int or float), got a complex128 array"),
+    (lambda e, v: (e.reset(seed=0), e.step(np.array(["0.5", "0"])))[-1], "real (int or float), got a <U3 array"),
+    (lambda e, v: (v.reset(seed=0), v.step(np.full((NUM_ENVS, 2), 1j)))[-1], "real (int or float), got a complex128 array"),
 ]
 
 

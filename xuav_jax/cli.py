@@ -2,13 +2,15 @@
 
 A bad argument, value or input file a user can fix ends in ``error: <one line>`` on stderr and
 exit status 2, never a usage block or a traceback: :class:`OneLineParser` for argparse's own
-errors, :func:`main` for the errors the program raises (every :class:`xuav_jax.errors.UserError`).
+errors, :func:`main` for the errors the program raises (every :class:`xuav_jax.errors.UserError`,
+and a path the file system refuses as too long, ``ENAMETOOLONG``, wherever it is first looked at).
 SIGINT and SIGTERM end every command in one line, exit 130 / 143 (:mod:`xuav_jax.signals`).
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
 import sys
@@ -251,11 +253,25 @@ def main(run: Callable[[argparse.Namespace], int], parser: argparse.ArgumentPars
     except UserError as e:
         print(f"error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
+    except OSError as e:  # a path a user gave that no file system takes, wherever it is first looked at
+        if e.errno != errno.ENAMETOOLONG:
+            raise
+        print(f"error: {_too_long(os.fsdecode(e.filename or ''))}", file=sys.stderr)
+        return 2
     except RuntimeError as e:  # JAX's refusal of a backend it cannot start (JAX_PLATFORMS, a lost device)
         if "Unable to initialize backend" not in str(e):
             raise
         print(f"error: {_backend_line(str(e))}", file=sys.stderr)
         return 2
+
+
+def _too_long(name: str) -> str:
+    """The one line of a path the file system refuses as too long (``ENAMETOOLONG``)."""
+    shown = name if len(name) <= 80 else f"{name[:60]}...{name[-16:]}"
+    size, path_max = len(os.fsencode(name)), os.pathconf("/", "PC_PATH_MAX")
+    why = (f"{size} bytes, longer than the {path_max} (PATH_MAX) a path may have" if size >= path_max
+           else "a name in it is longer than the file system allows")
+    return f"the path {shown or '(unnamed)'} cannot be used: {why}; give a shorter one"
 
 
 def _backend_line(message: str) -> str:

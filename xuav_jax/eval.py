@@ -58,7 +58,7 @@ def run(args) -> int:
     if args.checkpoint and not Path(args.checkpoint).is_file():
         raise UsageError(f"checkpoint {args.checkpoint} does not exist")
     writable_folder(out)  # before any compilation; evaluate makes the folder when it writes
-    remove_stale_temps(*(out / f"{stem}{tag}.{ext}" for stem, ext in (("episodes", "npz"), ("table", "json"))
+    remove_stale_temps(*(out / f"{stem}{tag}.{ext}" for stem, ext in (("episodes", "npz"), ("table", "json"), ("topview", "png"))
                              for tag in ("", "_straight")))
     row = evaluate(config, args.episodes, args.seed, args.policy, args.checkpoint, out, quiet=args.quiet,
                    devices=args.devices)

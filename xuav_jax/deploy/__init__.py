@@ -74,6 +74,13 @@ KINDS = ("planar", "ray")
 NO_DATA_MM = 0
 """the no-data value of a 16-bit millimetre depth image (ZED, RealSense): nothing within range"""
 IMAGE_SUFFIXES = (".png", ".npy")
+MAX_IMAGE_SIDE = 16384
+"""pixels: the widest and tallest depth image read (``deploy --resolution``'s bound; a ZED 2's is
+2208 x 1242); a file's header is checked against it before a pixel is decoded"""
+MAX_IMAGE_PIXELS = 2**26
+"""pixels: the most a depth image read holds (8192 x 8192: 128 MiB of 16-bit pixels, 512 MiB as
+float64 metres), below Pillow's own bomb bound, so a PNG "bomb" of a few hundred kB is refused
+from its header"""
 MAX_FINITE_DEPTH = 1000.0
 """metres: a float image with a finite pixel beyond this is taken for millimetres (a ZED 2 reports
 at most 40 m, and ``inf`` beyond)"""
@@ -104,7 +111,11 @@ def read_depth_image(path) -> np.ndarray:
     from pathlib import Path
 
     path = Path(path)
-    if not path.is_file():
+    try:
+        exists = path.is_file()
+    except OSError as e:  # a path no file system takes (longer than PATH_MAX)
+        raise DepthImageError(f"depth image {str(path)[:60]}... cannot be read: {e.strerror}") from None
+    if not exists:
         raise DepthImageError(f"depth image {path} does not exist")
     suffix = path.suffix.lower()
     if suffix not in IMAGE_SUFFIXES:
@@ -114,6 +125,7 @@ def read_depth_image(path) -> np.ndarray:
         from PIL import Image, UnidentifiedImageError
 
         try:
+            _check_sides(path, _png_size(path))  # before Pillow reads it: its own bomb check raises, or warns
             with Image.open(path) as im:
                 mode, image = im.mode, np.asarray(im)
         except (OSError, UnidentifiedImageError, ValueError) as e:
@@ -127,13 +139,38 @@ def read_depth_image(path) -> np.ndarray:
             image = image.astype(np.uint16)
         return image
     try:
-        image = np.load(path, allow_pickle=False)
+        image = np.load(path, mmap_mode="r", allow_pickle=False)  # the header, mapped: no pixel read yet
+        if isinstance(image, np.ndarray):
+            if image.ndim == 2:
+                _check_sides(path, image.shape[::-1])
+            elif image.size > MAX_IMAGE_PIXELS:  # not an image: its shape's refusal comes later, not its bytes
+                raise DepthImageError(f"depth image {path} holds {image.size} values in shape {image.shape}, more than "
+                                      f"the {MAX_IMAGE_PIXELS} pixels of the largest depth image read")
+            image = np.array(image)
     except (OSError, ValueError, EOFError) as e:
         raise DepthImageError(f"depth image {path} is not a .npy array ({type(e).__name__})") from None
     if not isinstance(image, np.ndarray):  # an .npz archive
         image.close()
         raise DepthImageError(f"depth image {path} is not a .npy array (an .npz archive: save one array with np.save)")
     return image
+
+
+def _png_size(path) -> tuple[int, int]:
+    """(width, height) from a PNG's header (its IHDR chunk); (0, 0) for a file that is not a PNG,
+    which Pillow then refuses."""
+    with open(path, "rb") as f:
+        head = f.read(24)
+    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return 0, 0
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def _check_sides(path, size: tuple) -> None:
+    """``DepthImageError`` unless ``size`` (width, height) is at most :data:`MAX_IMAGE_SIDE` each way
+    and :data:`MAX_IMAGE_PIXELS` in all."""
+    if max(size) > MAX_IMAGE_SIDE or size[0] * size[1] > MAX_IMAGE_PIXELS:
+        raise DepthImageError(f"depth image {path} is {size[0]}x{size[1]} pixels; a depth image read is at most "
+                              f"{MAX_IMAGE_SIDE} a side and {MAX_IMAGE_PIXELS} pixels (a ZED 2's is 2208x1242)")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -51,6 +51,8 @@ from xuav_jax.flight import policy
 from xuav_jax.scenes.layout import SCENE_KINDS
 from xuav_jax.sim.env import EnvConfig, make_env
 
+PNGS = ("gradients.png", "visual.png", "visual_raw.png")
+"""the figures of one explained window (what a killed write of them leaves is swept first)"""
 OWN = {"env.scene": "--scene", "env.scene_seed": "the recording"}
 """the env fields this command's own options (or its recording) set"""
 
@@ -92,10 +94,7 @@ def _run(args) -> int:
     if method.uses_reference:
         parse_reference(args.reference, None, layout)  # a bad --reference: before a flight
     rec, rec_path, checkpoint = recording_for(env_config, args.recording, args.checkpoint, args.episodes, args.seed,
-                                              notify=lambda message: print(message, file=sys.stderr))
-    n_eps = rec["obs"].shape[1]
-    if k >= n_eps:
-        raise UsageError(f"episode {k} is not in {rec_path} (episodes 0..{n_eps - 1})")
+                                              notify=lambda message: print(message, file=sys.stderr), episode=k)
     index = k
     length = int(rec["length"][index])
     ws = args.window_size
@@ -163,7 +162,7 @@ def _window(out: Path, source: dict, attribute, obs, act, k: int, outcome: str, 
                 else "the commands waver there, neither a change nor held")
         print(f"no Fig. 2 class in steps {w}-{w + ws - 1} ({what}); "
               + (f"nearest windows the paper explains: {where}" if nearest else f"the paper explains no window of episode {k}"))
-    _make(out, "explanation.json")
+    _make(out, "explanation.json", *PNGS)
     payload = {**source, **e.to_json(), "steady": e.steady, "nearest_distinguishable_windows": nearest}
     if not args.no_plots:
         seed = int(rec.get("scene_seed", -1))
@@ -188,13 +187,13 @@ def _window(out: Path, source: dict, attribute, obs, act, k: int, outcome: str, 
     return 0
 
 
-def _make(out: Path, name: str) -> None:
-    """Make ``out`` (checked writable before the work) and remove what a killed write of ``name`` left."""
+def _make(out: Path, *names: str) -> None:
+    """Make ``out`` (checked writable before the work) and remove what a killed write of ``names`` left."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UsageError(f"cannot write to {out}: {err.strerror}") from None
-    remove_stale_temps(out / name)
+    remove_stale_temps(*(out / name for name in names))
 
 
 if __name__ == "__main__":

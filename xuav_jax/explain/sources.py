@@ -120,15 +120,24 @@ def _policy_to_fly(why: str, checkpoint: str | None, chosen: str) -> str | None:
 
 
 def recording_for(config: EnvConfig, recording: str | None = None, checkpoint: str | None = None, episodes: int = 100,
-                  seed: int = 0, notify: Callable[[str], None] | None = None) -> tuple[dict, Path, str]:
+                  seed: int = 0, notify: Callable[[str], None] | None = None,
+                  episode: int | None = None) -> tuple[dict, Path, str]:
     """``(recording, its path, the policy file to explain it with)`` of ``config``'s scene (the env
     every flight flies): the default recording (``runs/eval/<scene>/episodes.npz``) is flown again,
     same seed and same flights, when it is missing or was flown by other weights than the policy
-    that will explain it (:func:`find`); ``notify`` hears why first."""
+    that will explain it (:func:`find`); ``notify`` hears why first.  ``episode``: the episode the
+    caller will read, ``UsageError`` unless the recording holds it (checked before a flight)."""
     path_folder = (Path(recording) if recording else default_path(config.scene)).parent
     rec, path, chosen, why = find(config.scene, recording, checkpoint, config.camera.layout)
     if not why:
+        n = rec["obs"].shape[1]
+        if episode is not None and not 0 <= episode < n:
+            raise UsageError(f"episode {episode} is not in {path} (episodes 0..{n - 1})")
         return rec, path, chosen
+    if episode is not None and not 0 <= episode < episodes:  # before the flight, not after it
+        raise UsageError(f"episode {episode} is not in the {episodes} episodes the evaluation would fly "
+                         f"({_reason(why, path, config.camera.layout, chosen)}): pass an episode in 0..{episodes - 1}, "
+                         f"or --episodes {episode + 1} or more")
     writable_folder(path_folder)  # before the evaluation is flown
     if notify is not None:
         notify(f"{_reason(why, path, config.camera.layout, chosen)}: re-running the evaluation ({episodes} episodes, "

@@ -6,8 +6,11 @@ and the provenance: ``scene``, ``scene_seed`` (-1 = the committed scene), ``seed
 ``checkpoint``, ``checkpoint_sha256``, ``grid_rows``, ``grid_cols`` (the depth grid, :func:`layout`;
 a recording without them is of the 5 x 5 grid; ``F`` its feature count, 29 for 5 x 5).  Writes are atomic (a killed ``eval`` leaves the previous
 file whole); :func:`read` checks everything and raises :class:`RecordingError` (one line) for
-a file that is missing, truncated, not a recording, of other features than these, or whose
-flights hold a non-finite value or an outcome that is not an index of ``outcome_names``.
+a file that is missing, truncated, not a recording, of other features than these, of a scene
+kind this version does not have or a ``scene_seed`` outside -1 .. 2**32 - 1, or whose flights
+hold a non-finite value, a feature outside the values it can take
+(:meth:`~xuav_jax.sim.features.FeatureLayout.bounds`: a depth cell in [0, 1]), an action
+outside [-1, 1] or an outcome that is not an index of ``outcome_names``.
 """
 
 from __future__ import annotations
@@ -74,7 +77,11 @@ def write(path, rec: dict, **meta) -> None:
 def read(path) -> dict:
     """The recording at ``path`` as a dict of arrays; ``RecordingError`` unless it is whole and fits."""
     path = Path(path)
-    if not path.is_file():
+    try:
+        exists = path.is_file()
+    except OSError as e:  # a path no file system takes (longer than PATH_MAX)
+        raise RecordingError(f"recording {str(path)[:60]}... cannot be read: {e.strerror}") from None
+    if not exists:
         raise RecordingError(f"recording {path} does not exist; make one with python -m xuav_jax.eval")
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -103,13 +110,31 @@ def read(path) -> dict:
         what = f"{obs.shape[-1]}-feature observations" if obs.ndim == 3 else "arrays of the wrong shape"
         raise RecordingError(f"recording {path} does not fit this version ({what}; expected {grid.num_features} "
                              f"features per step of its {grid} depth grid); re-run python -m xuav_jax.eval")
-    _check_values(path, rec)
+    _check_values(path, rec, grid)
+    _check_scene(path, rec)
     return rec
 
 
-def _check_values(path: Path, rec: dict) -> None:
-    """``RecordingError`` unless every recorded value of every flight's steps is finite and every
-    outcome is an index into ``outcome_names``."""
+def _check_scene(path: Path, rec: dict) -> None:
+    """``RecordingError`` unless the recorded ``scene`` is a scene kind and ``scene_seed`` is -1 (the
+    committed scene) or a layout seed (``EnvConfig.scene_seed``'s bounds)."""
+    from xuav_jax.scenes.layout import SCENE_KINDS
+    from xuav_jax.sim.env import MAX_SCENE_SEED
+
+    scene = rec.get("scene", np.array("suburban"))
+    if scene.shape != () or str(scene) not in SCENE_KINDS:
+        raise RecordingError(f"recording {path} is of scene {str(scene)[:40]!r}, not one of {', '.join(SCENE_KINDS)}; "
+                             "re-run python -m xuav_jax.eval")
+    seed = rec.get("scene_seed", np.array(-1))
+    if seed.shape != () or not np.issubdtype(seed.dtype, np.integer) or not -1 <= int(seed) <= MAX_SCENE_SEED:
+        raise RecordingError(f"recording {path} has scene_seed {str(seed)[:40]}, not -1 (the committed scene) or a "
+                             f"layout seed in [0, {MAX_SCENE_SEED}]; re-run python -m xuav_jax.eval")
+
+
+def _check_values(path: Path, rec: dict, grid: features.FeatureLayout) -> None:
+    """``RecordingError`` unless every recorded value of every flight's steps is finite, every
+    feature within ``grid``'s bounds, every action in [-1, 1] and every outcome an index into
+    ``outcome_names``."""
     for name in ("outcome", "length"):
         if not np.issubdtype(rec[name].dtype, np.integer):
             raise RecordingError(f"recording {path} has {rec[name].dtype} {name}s, not integers; re-run python -m xuav_jax.eval")
@@ -130,10 +155,18 @@ def _check_values(path: Path, rec: dict) -> None:
     for name, mask in (("obs", flying), ("action", flying), ("xy", posed), ("yaw", posed),
                        ("goal", np.ones(rec["goal"].shape[:1], bool))):
         a = np.asarray(rec[name])
-        if not np.issubdtype(a.dtype, np.number):
-            raise RecordingError(f"recording {path} has non-numeric {name}; re-run python -m xuav_jax.eval")
+        if a.dtype.kind not in "iuf":  # strings, bools, complex numbers: not what eval writes
+            raise RecordingError(f"recording {path} has {a.dtype} {name}, not real numbers; re-run python -m xuav_jax.eval")
         finite = np.isfinite(a).reshape(a.shape[:mask.ndim] + (-1,)).all(-1) | ~mask
         if not finite.all():
             where = np.argwhere(~finite)[0]
             at = f"episode {where[0]}" if mask.ndim == 1 else f"episode {where[1]}, step {where[0]}"
             raise RecordingError(f"recording {path} has non-finite {name} ({at}); re-run python -m xuav_jax.eval")
+    one = np.ones(features.NUM_ACTIONS)
+    for name, (low, high), names in (("obs", grid.bounds(), grid.names), ("action", (-one, one), features.ACTION_NAMES)):
+        a = rec[name]
+        outside = ((a < low) | (a > high)) & flying[..., None]  # (T, N, F): past a flight's end is padding
+        if outside.any():
+            t, k, i = np.argwhere(outside)[0]
+            raise RecordingError(f"recording {path} has {name} {names[i]} {float(a[t, k, i]):.6g} at episode {k}, step {t}, "
+                                 f"outside the [{low[i]:g}, {high[i]:g}] it can take; re-run python -m xuav_jax.eval")

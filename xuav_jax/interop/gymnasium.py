@@ -16,6 +16,8 @@ Spaces (the same for one UAV; the vector env batches them):
   so their Box bounds are infinite: ``check_env`` warns about that, and the warning is true.
 * action ``Box((2,), float32)`` in [-1, 1]^2: ``v_cmd = (a[0] + 1) / 2 * 8 m/s`` along the
   heading, ``omega_cmd = a[1] * 80 deg/s`` (positive = right); see :mod:`xuav_jax.sim.env`.
+  ``step`` refuses an action that is not finite real numbers (NaN, complex, strings, bools) with
+  :class:`GymnasiumError`; ``reset`` refuses ``options`` that are not a dict.
 
 Episodes end as the env's do (:data:`xuav_jax.sim.env.OUTCOMES`): ``terminated`` on goal
 reached, crash or out of bounds, ``truncated`` on the time limit (``max_steps``, 500 steps
@@ -37,7 +39,8 @@ Seeds reproduce the rollout engine's episodes (:func:`xuav_jax.sim.rollout.run_e
   ``python -m xuav_jax.eval --seed s`` (reset key ``split(PRNGKey(s), N)[k]``); jax's split is
   counter-based, so that is episode ``k`` whatever ``--episodes`` (>= N) the eval flew.
 * ``UavNavEnv().reset(seed=s, options={"episode": k})``: episode ``k`` of the same eval
-  (``k`` = 0 without options).  ``UavNavVectorEnv.reset(seed=[s_0, s_1, ...])``: sub-env ``k``
+  (``k`` = 0 without options; at most 19,999, as an eval flies at most
+  :data:`xuav_jax.cli.MAX_EPISODES`).  ``UavNavVectorEnv.reset(seed=[s_0, s_1, ...])``: sub-env ``k``
   as ``UavNavEnv().reset(seed=s_k)``, so the vector env equals Gymnasium's own
   ``SyncVectorEnv`` over :class:`UavNavEnv` given the same list.
 * A reset without a seed, and every autoreset, starts the next episode from the key the
@@ -66,6 +69,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Mapping
 from typing import Any
 
 import jax
@@ -80,6 +84,7 @@ try:
 except ModuleNotFoundError:
     raise ModuleNotFoundError('xuav_jax.interop.gymnasium needs gymnasium: pip install "xuav_jax[interop]"') from None
 
+from xuav_jax.cli import MAX_EPISODES
 from xuav_jax.errors import UserError
 from xuav_jax.scenes.layout import SCENE_KINDS
 from xuav_jax.sim import features
@@ -111,11 +116,7 @@ class ResetNeeded(GymnasiumError, gymnasium.error.ResetNeeded):
 def observation_space(layout: features.FeatureLayout = features.DEFAULT_LAYOUT) -> spaces.Box:
     """One UAV's observation space: ``layout.num_features`` float32 features (bounds in the module
     docstring; the env's is ``observation_space(nav.layout)``)."""
-    low = np.zeros(layout.num_features, np.float32)
-    high = np.full(layout.num_features, np.inf, np.float32)
-    high[: layout.num_depth] = 1.0
-    low[layout.relative_yaw], high[layout.relative_yaw] = -1.0, 1.0
-    low[layout.yaw_rate] = -np.inf
+    low, high = layout.bounds()
     return spaces.Box(low, high, dtype=np.float32)
 
 
@@ -221,11 +222,25 @@ def _vector_programs(env: NavEnv):
     return jax.jit(reset), jax.jit(step_or_restart), jax.jit(step_then_restart), jax.jit(reset_where)
 
 
+def _options(options, valid: str) -> dict:
+    """A copy of reset's ``options``: a dict (or None); ``GymnasiumError`` for anything else."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise GymnasiumError(f"options must be a dict (valid key: {valid!r}) or None, got {type(options).__name__}")
+    return dict(options)
+
+
 def _actions(actions, shape: tuple) -> np.ndarray:
     try:
-        a = np.asarray(actions, np.float32)
+        given = np.asarray(actions)
+        real = jnp.issubdtype(given.dtype, jnp.integer) or jnp.issubdtype(given.dtype, jnp.floating)  # bfloat16 too
+        if not real:  # complex, str, bool, object: no command a policy gives
+            raise TypeError
+        a = given.astype(np.float32)
     except (TypeError, ValueError):
-        raise GymnasiumError(f"actions must be numbers of shape {shape}, got {type(actions).__name__}") from None
+        what = type(actions).__name__ if not isinstance(actions, np.ndarray) else f"a {actions.dtype} array"
+        raise GymnasiumError(f"actions must be numbers of shape {shape}, real (int or float), got {what}") from None
     if a.shape != shape:
         raise GymnasiumError(f"actions must have shape {shape}, got {a.shape}")
     if not np.isfinite(a).all():
@@ -269,12 +284,14 @@ class UavNavEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """A new episode: of ``seed`` (episode ``options["episode"]``, default 0), else the next
         one after the last (or of a seed drawn from ``np_random`` on the first reset)."""
-        options = dict(options or {})
+        options = _options(options, "episode")
         episode = options.pop("episode", None)
         if options:
             raise GymnasiumError(f"unknown reset option(s) {', '.join(map(repr, options))}; valid: 'episode'")
-        if episode is not None and (isinstance(episode, bool) or not isinstance(episode, (int, np.integer)) or episode < 0):
-            raise GymnasiumError(f"options['episode'] must be an integer >= 0, got {episode!r}")
+        if episode is not None and (isinstance(episode, bool) or not isinstance(episode, (int, np.integer))
+                                    or not 0 <= episode < MAX_EPISODES):
+            raise GymnasiumError(f"options['episode'] must be an integer in [0, {MAX_EPISODES - 1}] (an episode of an "
+                                 f"evaluation, which flies at most {MAX_EPISODES}), got {episode!r}")
         if seed is not None:
             seed = _seed(seed)
         elif episode is not None:
@@ -373,7 +390,7 @@ class UavNavVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         """Reset every sub-env (or those of ``options["reset_mask"]``): ``(obs (N, F), info)``."""
-        options = dict(options or {})
+        options = _options(options, "reset_mask")
         mask = options.pop("reset_mask", None)
         if options:
             raise GymnasiumError(f"unknown reset option(s) {', '.join(map(repr, options))}; valid: 'reset_mask'")

@@ -7,7 +7,9 @@ camera and grid, each row's scene and layout), all seeds in one rollout per row,
 ``<out>.json`` / ``.md`` / ``.png`` in the shape of :mod:`xuav_jax.release.seeds` (per seed,
 then min / median / mean per row), with each run's training wall clock, FLOPs, policy digest
 and ``cut_by_time_budget`` (a run a user's ``--time-budget-s`` cut: the table is incomplete).
-Rows already scored for the same policies are kept when it runs again.
+Rows already scored for the same policies are kept when it runs again; an earlier ``<out>.json``
+that is not whole (cut, edited, of another format) is kept aside as ``<out>.json.damaged-<n>``,
+said in one line, and every row is scored again (:func:`earlier_rows`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from xuav_jax.files import atomic_write_bytes, portable
 from xuav_jax.flight.policy import digest
 from xuav_jax.release.recipe import markdown, plot, pooled, row_line, score_rows, seed_rows, shipped_score, stacked_policies, summary
 from xuav_jax.sac.run import RESUMABLE
+from xuav_jax.sac.run_logs import keep_aside
+from xuav_jax.scenes.layout import SCENE_KINDS
 from xuav_jax.scenes.splits import TABLE_ROWS
 from xuav_jax.tree import ConfigError
 
@@ -80,11 +84,9 @@ def score_runs(run_dirs: list[Path], episodes: int, out: Path, command: str, row
     runs = read_runs(run_dirs)
     trained = trained_config(runs[0]).env  # one recipe: the same env for every run
     t0 = time.perf_counter()
-    params = stacked_policies([r["dir"] / "policy" for r in runs], trained)
     digests = [digest(r["dir"] / "policy.msgpack") for r in runs]
-    previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
-    same = previous.get("policy_sha256") == digests and previous.get("episodes") == episodes
-    done = {(r["scene"], r["scene_seed"]): r for r in previous.get("row_results", []) if same}
+    done = earlier_rows(out.with_suffix(".json"), digests, episodes, log)  # before the policies load and fly
+    params = stacked_policies([r["dir"] / "policy" for r in runs], trained)
 
     def scored(row: dict, done: dict) -> None:
         log(row_line(row))
@@ -92,6 +94,39 @@ def score_runs(run_dirs: list[Path], episodes: int, out: Path, command: str, row
 
     done = score_rows(trained, params, episodes, rows, done, on_row=scored)
     return _write(out, runs, digests, episodes, command, done, t0, final=True)
+
+
+def earlier_rows(path: Path, digests: list[str], episodes: int, log: Callable[[str], None] = lambda line: None) -> dict:
+    """The rows an earlier ``release runs`` wrote to ``path`` (its ``.json``) for these policies
+    (``digests``) and ``episodes``: ``(scene, scene_seed) -> row``, as :func:`score_rows` keeps them;
+    ``{}`` for none or other policies.  A file that is not whole is kept aside
+    (``<name>.damaged-<n>``, :func:`xuav_jax.sac.run_logs.keep_aside`) and ``log`` hears one line."""
+    if not path.is_file():
+        return {}
+    data = path.read_bytes()
+    try:
+        previous = json.loads(data)
+        if not isinstance(previous, dict) or previous.get("format") != FORMAT:
+            raise ValueError
+        if previous.get("policy_sha256") != digests or previous.get("episodes") != episodes:
+            return {}
+        return {(r["scene"], r["scene_seed"]): r for r in (_row(r, len(digests)) for r in previous["row_results"])}
+    except (ValueError, KeyError, TypeError):  # JSONDecodeError is a ValueError
+        aside = keep_aside(path, data, path.parent)
+        log(f"{path} is not the whole output of release runs (kept as {aside.name}): every row is scored again")
+        return {}
+
+
+def _row(row, seeds: int) -> dict:
+    """``row`` of an earlier output if it has a scored row's shape (one result per seed); ``ValueError`` otherwise."""
+    ok = (isinstance(row, dict) and row.get("scene") in SCENE_KINDS
+          and (row.get("scene_seed") is None or type(row.get("scene_seed")) is int)
+          and isinstance(row.get("per_seed"), list) and len(row["per_seed"]) == seeds
+          and all(isinstance(r, dict) and isinstance(r.get("success_rate"), (int, float)) and isinstance(r.get("counts"), dict)
+                  for r in row["per_seed"]))
+    if not ok:
+        raise ValueError
+    return row
 
 
 def _write(out: Path, runs: list[dict], digests: list[str], episodes: int, command: str, done: dict, t0: float,

@@ -84,7 +84,7 @@ def _load(args, env_config):
     from xuav_jax.explain.sources import recording_for
 
     return recording_for(env_config, args.recording, args.checkpoint, args.episodes, args.seed,
-                         notify=lambda message: print(message, file=sys.stderr))
+                         notify=lambda message: print(message, file=sys.stderr), episode=args.episode)
 
 
 def _policy(checkpoint: str, contract):
@@ -149,11 +149,9 @@ def _run(args) -> int:
         except RendererError as e:
             raise UsageError(str(e)) from None
 
-    rec, rec_path, checkpoint = _load(args, env_config)
+    rec, rec_path, checkpoint = _load(args, env_config)  # --episode checked there, before any flight
     n_eps = rec["obs"].shape[1]
     k = args.episode
-    if k >= n_eps:
-        raise UsageError(f"episode {k} is not in {rec_path} (episodes 0..{n_eps - 1})")
     policy_fn, _ = _policy(checkpoint, env_config.contract)
 
     from xuav_jax.explain.attribution import get_method

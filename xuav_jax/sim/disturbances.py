@@ -36,6 +36,9 @@ ZED_RANGE_NOISE = 0.0033
 """1/m: sigma = k d^2 of the ZED 2's depth error (about 1% at 3 m, 5% at 15 m)"""
 ZED_DROPOUT = 0.02
 """share of ZED 2-like pixels that report no depth"""
+MAX_WIND_SPEED = 30.0
+"""m/s: the most wind an episode may draw (``mean_speed + speed_spread``) and the largest gust
+intensity: a storm (Beaufort 11), twice the 15 m/s a Matrice 300 is rated for"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,7 +68,10 @@ class WindConfig:
         return [
             (self.mean_speed >= 0.0, "mean_speed must be >= 0 (m/s)"),
             (self.speed_spread >= 0.0, "speed_spread must be >= 0 (m/s)"),
-            (self.gust_intensity >= 0.0, "gust_intensity must be >= 0 (m/s)"),
+            (self.mean_speed + self.speed_spread <= MAX_WIND_SPEED,
+             f"mean_speed + speed_spread must be <= {MAX_WIND_SPEED:g} m/s (a storm; the UAV flies at 8)"),
+            (0.0 <= self.gust_intensity <= MAX_WIND_SPEED, f"gust_intensity must be in [0, {MAX_WIND_SPEED:g}] (m/s)"),
+            (self.direction_deg is None or abs(self.direction_deg) <= 360.0, "direction_deg must be in [-360, 360] or None"),
             (self.gust_time_constant > 0.0, "gust_time_constant must be > 0 (s)"),
             (self.drag_area > 0.0 and self.air_density > 0.0, "drag_area and air_density must be > 0"),
         ]

@@ -48,6 +48,8 @@ from xuav_jax.sim import depth, disturbances, dynamics, features, reward, starts
 
 MAX_LAYOUTS = 64
 """the most layouts one env tiles (``env.layouts``)"""
+MAX_SCENE_SEED = 2**32 - 1
+"""the largest layout seed (``env.scene_seed``), as every command's ``--scene-seed`` and ``--seed``"""
 OUTCOMES = ("running", "success", "crash", "out_of_bounds", "time_limit")
 RUNNING, SUCCESS, CRASH, OUT_OF_BOUNDS, TIME_LIMIT = range(5)
 EPISODE_START = "episode_start"
@@ -95,7 +97,8 @@ class EnvConfig:
     def check(self):
         return [
             (self.scene in SCENE_KINDS, f"scene must be one of: {', '.join(SCENE_KINDS)}"),
-            (self.scene_seed is None or self.scene_seed >= 0, "scene_seed must be >= 0 or None"),
+            (self.scene_seed is None or 0 <= self.scene_seed <= MAX_SCENE_SEED,
+             f"scene_seed must be in [0, {MAX_SCENE_SEED}] or None (the committed scene)"),
             (self.layouts >= 1, "layouts must be >= 1"),
             (self.layouts <= MAX_LAYOUTS, f"layouts must be <= {MAX_LAYOUTS} (the recipe tiles 9; each adds a scene to build and fly)"),
             (self.max_steps >= 1, "max_steps must be >= 1"),
@@ -104,6 +107,9 @@ class EnvConfig:
             (self.substeps >= 1, "substeps must be >= 1"),
             (self.heading_table >= 1 and self.goal_table >= 1, "heading_table and goal_table must be >= 1"),
             (0.0 <= self.calm_share < 1.0, "calm_share must be in [0, 1)"),
+            (self.wind.gust_time_constant >= self.substeps * dynamics.TIMESTEP,
+             f"wind.gust_time_constant must be >= the control step ({self.substeps * dynamics.TIMESTEP:g} s = substeps "
+             f"x {dynamics.TIMESTEP:g} s): the gusts are stepped once per control step"),
         ]
 
     @property

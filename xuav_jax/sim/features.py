@@ -108,6 +108,17 @@ class FeatureLayout:
         """Whether feature ``index`` is a depth cell."""
         return 0 <= index < self.num_depth
 
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` (F,) float32: the values each feature can take (module docstring): depth
+        cells in [0, 1], ``Relative Yaw`` in [-1, 1], ``2D Distance`` and ``Velocity`` >= 0, ``Yaw
+        Rate`` any (wind can push the distance, speed and turn past any bound the physics guarantees)."""
+        low = np.zeros(self.num_features, np.float32)
+        high = np.full(self.num_features, np.inf, np.float32)
+        high[: self.num_depth] = 1.0
+        low[self.relative_yaw], high[self.relative_yaw] = -1.0, 1.0
+        low[self.yaw_rate] = -np.inf
+        return low, high
+
     def depth_cell(self, index: int) -> tuple[int, int]:
         """1-based (row, col) of depth feature ``index`` (0 .. num_depth - 1)."""
         if not self.is_depth(index):
