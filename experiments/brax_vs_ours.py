@@ -16,7 +16,8 @@ compilation included, in this one process:
 * **Brax SAC** (``brax.training.agents.sac``) with Playground's SAC settings from the same file
   (``brax_sac_config``: 128 envs, batch 512, 8 updates per step, learning rate 1e-3, LayerNorm
   critics, observation normalisation, 4M replay, 8,192 prefill).
-* **ours**: ``xuav_jax.sac.loop.run_training`` with ``PRESETS["cpu"]`` and
+* **ours**: ``xuav_jax.sac.run.Run(--runs-dir, "ours-<date>-<time>").train`` (the front door
+  ``make train`` uses: its checks, lock and run folder) with ``PRESETS["cpu"]`` and
   ``train.time_budget_s = --budget-s`` (its 720k-step budget still ends it if reached first).
 
 Both Brax trainers run through the env's named stack, as a Brax user is told to
@@ -173,13 +174,13 @@ def score_brax(record: dict, env, episodes: int, seed: int) -> None:
 
 
 def run_ours(config, budget_s: float, runs_dir: Path) -> dict:
-    """Our trainer (``run_training``) with ``config`` and the wall-clock budget; its result."""
+    """Our trainer (:meth:`xuav_jax.sac.run.Run.train`, as ``make train``) with ``config`` and the
+    wall-clock budget, in a new run folder under ``runs_dir``; its result."""
     from xuav_jax import tree
-    from xuav_jax.sac import loop
+    from xuav_jax.sac.run import Run
 
     config = tree.replace(config, "train.time_budget_s", float(budget_s))
-    env, select_env, selection_name = loop.make_environments(config.env.scene, config)
-    run_dir = runs_dir / f"ours-{time.strftime('%Y%m%d-%H%M%S')}"
+    run = Run(runs_dir, f"ours-{time.strftime('%Y%m%d-%H%M%S')}")
 
     def progress(rows, points):
         if points:
@@ -188,9 +189,8 @@ def run_ours(config, budget_s: float, runs_dir: Path) -> dict:
                   f"({config.train.eval_during_episodes} validation episodes)", flush=True)
 
     t0 = time.perf_counter()
-    result = loop.run_training(env, config, run_dir, env_name=config.env.scene, select_env=select_env,
-                               selection_name=selection_name, progress_fn=progress,
-                               command="experiments.brax_vs_ours (in-process run_training)")
+    result = run.train(config, env_name=config.env.scene, resume="never", progress_fn=progress,
+                       command="experiments.brax_vs_ours (in-process Run.train)")
     result["outer_wall_clock_s"] = round(time.perf_counter() - t0, 2)
     return result
 

@@ -10,7 +10,8 @@ import pytest
 
 from xuav_jax import files, train
 from xuav_jax.sac import run_folder, run_logs
-from xuav_jax.sac.run_folder import FolderLock, RunError
+from xuav_jax.sac.run import Run
+from xuav_jax.sac.run_folder import RunError
 
 TOY = ["--env", "toy", "--train.num_envs", "8", "--train.iterations_per_call", "10", "--train.replay_capacity", "2000",
        "--train.learning_starts", "64", "--sac.batch_size", "32", "--sac.actor_hidden", "16", "16", "--sac.critic_hidden", "16", "16",
@@ -126,12 +127,12 @@ def test_a_lock_file_that_is_not_a_regular_file_is_refused_in_one_line(tmp_path,
     folder = tmp_path / "run"
     folder.mkdir()
     {"link": lambda p: os.symlink(victim, p), "folder": lambda p: p.mkdir(), "fifo": os.mkfifo}[kind](folder / ".lock")
-    with pytest.raises(RunError) as e:
-        FolderLock(folder).acquire()
+    with pytest.raises(RunError) as e, Run(tmp_path, "run").locked():
+        pass
     assert "\n" not in str(e.value) and f"the lock file {folder / '.lock'}" in str(e.value)
     assert {"link": "symbolic link", "folder": "a folder", "fifo": "not a regular file"}[kind] in str(e.value)
     assert victim.read_bytes() == VICTIM
-    assert FolderLock(folder).holder() is None
+    assert Run(tmp_path, "run").holder() is None
 
 
 def test_a_lock_file_the_process_may_not_write_is_refused_in_one_line(tmp_path, monkeypatch):
@@ -154,8 +155,8 @@ def test_a_lock_file_the_process_may_not_write_is_refused_in_one_line(tmp_path, 
                 return real(path, flags, *a, **k)
 
             monkeypatch.setattr(os, "open", refused)
-        with pytest.raises(RunError, match=f"cannot write the lock file {lock}: permission denied$"):
-            FolderLock(folder).acquire()
+        with pytest.raises(RunError, match=f"cannot write the lock file {lock}: permission denied$"), Run(tmp_path, "run").locked():
+            pass
     finally:
         if immutable:
             subprocess.run(["chattr", "-i", str(lock)], check=True)

@@ -16,7 +16,8 @@ import pytest
 
 from xuav_jax import files, signals
 from xuav_jax.sac import checkpoint as ckpt
-from xuav_jax.sac.run_folder import FolderLock, RunError
+from xuav_jax.sac.run import Run
+from xuav_jax.sac.run_folder import RunError
 
 REPO = Path(__file__).resolve().parents[1]
 TOY = ["--env", "toy", "--train.num_envs", "8", "--train.iterations_per_call", "10", "--train.replay_capacity", "2000",
@@ -34,10 +35,10 @@ def _holder(seconds: float, folder: Path) -> subprocess.Popen:
     """A process that takes ``folder``'s lock and holds it for ``seconds`` (no JAX: starts in a second)."""
     code = textwrap.dedent(f"""
         import sys, time
-        from xuav_jax.sac.run_folder import FolderLock
-        FolderLock({str(folder)!r}).acquire()
-        print("locked", flush=True)
-        time.sleep({seconds})
+        from xuav_jax.sac.run import Run
+        with Run({str(folder.parent)!r}, {folder.name!r}).locked():
+            print("locked", flush=True)
+            time.sleep({seconds})
     """)
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO, stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "locked"
@@ -50,17 +51,15 @@ def test_a_held_lock_refuses_naming_the_holder_and_a_dead_one_does_not_block(tmp
     holder = _holder(60, folder)
     try:
         with pytest.raises(RunError, match=f"is in use by process {holder.pid}"):
-            FolderLock(folder).acquire()
-        with pytest.raises(RunError, match=f"process {holder.pid}"):
-            FolderLock(folder).refuse_if_held()
+            with Run(tmp_path, "run").locked():
+                pass
+        assert Run(tmp_path, "run").holder() == holder.pid
     finally:
         holder.kill()  # SIGKILL: no cleanup of any kind
         holder.wait()
     assert (folder / ".lock").read_text().split() == [str(holder.pid)]  # the dead holder's file stays ...
-    lock = FolderLock(folder)
-    lock.acquire()  # ... and blocks nothing
-    assert (folder / ".lock").read_text().split() == [str(os.getpid())]
-    lock.release()
+    with Run(tmp_path, "run").locked():  # ... and blocks nothing
+        assert (folder / ".lock").read_text().split() == [str(os.getpid())]
 
 
 @pytest.mark.slow
@@ -186,15 +185,14 @@ def test_a_folder_that_lost_its_checkpoint_offers_the_previous_one(tmp_path, cap
 
 
 def test_a_run_that_may_resume_or_start_refuses_traces_without_a_checkpoint(tmp_path):
-    """``resume=None`` (``release seeds``): a checkpoint is resumed, an empty folder started, and a
-    folder with a run's files but no checkpoint refused."""
+    """``resume="if-checkpoint"`` (``release seeds``): a checkpoint is resumed, an empty folder
+    started, and a folder with a run's files but no checkpoint refused."""
     from tests.test_train_cli import CONFIG
-    from xuav_jax.sac.run import Run
 
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "result.json").write_text("{}")
     with pytest.raises(RunError, match="holds files of an earlier run .result.json. but no checkpoint.msgpack"):
-        Run(tmp_path, "run").train(CONFIG, env_name="toy", resume=None)
+        Run(tmp_path, "run").train(CONFIG, env_name="toy", resume="if-checkpoint")
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["result.json"]
 
 
@@ -211,22 +209,19 @@ def _row(step: int) -> str:
     (b"", []),
 ])
 def test_a_damaged_progress_csv_reads_its_whole_rows_and_names_its_damaged_lines(tmp_path, damage, damaged):
-    from tests.test_train_cli import CONFIG
-    from xuav_jax.sac.run_folder import CSV_FIELDS, RunFolder
+    from xuav_jax.sac.run_logs import CSV_FIELDS, read_progress
 
-    folder = RunFolder(tmp_path, True, CONFIG, "toy", 2, 1)
     good = ",".join(CSV_FIELDS) + "\r\n" + "".join(_row(i) + "\r\n" for i in (1, 2))
     (tmp_path / "progress.csv").write_bytes(good.encode() + damage)
-    rows, found = folder._read_csv()
+    rows, found = read_progress(tmp_path / "progress.csv")
     assert [int(r["env_steps"]) for r in rows] == [1, 2] and found == damaged
 
 
 def test_a_progress_csv_of_another_header_reads_no_row(tmp_path):
-    from tests.test_train_cli import CONFIG
-    from xuav_jax.sac.run_folder import RunFolder
+    from xuav_jax.sac.run_logs import read_progress
 
     (tmp_path / "progress.csv").write_bytes(b"\x89PNG\r\n\x1a\n binary")
-    assert RunFolder(tmp_path, True, CONFIG, "toy", 2, 1)._read_csv() == ([], None)
+    assert read_progress(tmp_path / "progress.csv") == ([], None)
 
 
 WRITER = textwrap.dedent("""

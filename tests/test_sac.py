@@ -310,7 +310,8 @@ def test_seeds_in_one_program_train_like_single_runs(tmp_path):
     own one-seed run; killed once and resumed, the two-seed run ends with the same bytes."""
     import signal
 
-    from xuav_jax.sac.loop import Interrupted, run_training
+    from xuav_jax.sac.loop import Interrupted
+    from xuav_jax.sac.run import Run, RunError
 
     config = tree.replace(TINY, {
         "train.num_envs": 8,
@@ -326,10 +327,10 @@ def test_seeds_in_one_program_train_like_single_runs(tmp_path):
         "sac.actor_hidden": (16, 16),
         "sac.critic_hidden": (16, 16),
     })
-    stacked = run_training(PointToTarget(), config, tmp_path / "both", env_name="toy", seeds=[0, 1])
+    stacked = Run(tmp_path, "both").train(config, env_name="toy", seeds=[0, 1])
     assert [r["seed"] for r in stacked["per_seed"]] == [0, 1]
     for i, s in enumerate((0, 1)):
-        single = run_training(PointToTarget(), tree.replace(config, "train.seed", s), tmp_path / f"s{s}", env_name="toy")
+        single = Run(tmp_path, f"s{s}").train(tree.replace(config, "train.seed", s), env_name="toy")
         assert stacked["per_seed"][i]["eval_curve"]["success_rate"] == single["eval_curve"]["success_rate"]
         assert stacked["per_seed"][i]["policy_env_steps"] == single["policy_env_steps"]
         assert (tmp_path / "both" / f"seed-{s}" / "policy.json").is_file()
@@ -341,11 +342,11 @@ def test_seeds_in_one_program_train_like_single_runs(tmp_path):
             os.kill(os.getpid(), signal.SIGINT)
 
     with pytest.raises(Interrupted):
-        run_training(PointToTarget(), config, tmp_path / "cut", env_name="toy", seeds=[0, 1], progress_fn=stop_at_third_call)
+        Run(tmp_path, "cut").train(config, env_name="toy", seeds=[0, 1], progress_fn=stop_at_third_call)
     assert len(calls[0]) == 2, "one CSV row per seed per call"
-    with pytest.raises(CheckpointError, match="holds seeds"):
-        run_training(PointToTarget(), config, tmp_path / "cut", env_name="toy", seeds=[0, 2], resume=True)
-    run_training(PointToTarget(), config, tmp_path / "cut", env_name="toy", seeds=[0, 1], resume=True)
+    with pytest.raises(RunError, match=r"holds a run of seeds \[0, 1\], not \[0, 2\]"):
+        Run(tmp_path, "cut").train(config, env_name="toy", seeds=[0, 2], resume="always")
+    Run(tmp_path, "cut").train(config, env_name="toy", seeds=[0, 1], resume="always")
     for s in (0, 1):
         assert (tmp_path / "cut" / f"seed-{s}" / "policy.msgpack").read_bytes() == \
             (tmp_path / "both" / f"seed-{s}" / "policy.msgpack").read_bytes()

@@ -25,7 +25,8 @@ from xuav_jax.sac import (
     read_checkpoint_meta,
     save_checkpoint,
 )
-from xuav_jax.sac.loop import run_training
+from xuav_jax.sac import loop
+from xuav_jax.sac.run import Run
 from xuav_jax.sac.run_folder import CHECKPOINT
 from xuav_jax.sac.toy import PointToTarget
 
@@ -139,7 +140,7 @@ def test_same_seed_same_policy_bit_for_bit(tmp_path):
     config give the same parameters and pick the same policy."""
     config = tree.replace(CONFIG, {"train.total_env_steps": 480, "train.eval_every_steps": 160,
                                    "train.eval_during_episodes": 8, "train.eval_episodes": 8})
-    results = [run_training(PointToTarget(), config, tmp_path / f"r{i}", env_name="toy") for i in (0, 1)]
+    results = [Run(tmp_path, f"r{i}").train(config, env_name="toy") for i in (0, 1)]
     a, b = (_raw_state(tmp_path / f"r{i}" / CHECKPOINT) for i in (0, 1))
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
@@ -148,12 +149,13 @@ def test_same_seed_same_policy_bit_for_bit(tmp_path):
     assert (tmp_path / "r0" / "policy.msgpack").read_bytes() == (tmp_path / "r1" / "policy.msgpack").read_bytes()
 
 
-def test_evaluations_during_training_fly_the_selection_env(tmp_path):
+def test_evaluations_during_training_fly_the_selection_env(tmp_path, monkeypatch):
     # Training on the toy env, selecting on a variant where every episode succeeds at once:
     # the evaluations (and so the choice of policy) must come from the selection env.
     config = tree.replace(CONFIG, {"train.total_env_steps": 240, "train.eval_every_steps": 80,
                                    "train.eval_during_episodes": 5})
-    result = run_training(PointToTarget(), config, tmp_path / "s", env_name="toy", select_env=PointToTarget(tolerance=100.0))
+    monkeypatch.setattr(loop, "make_environments", lambda name, config: (PointToTarget(), PointToTarget(tolerance=100.0), "toy"))
+    result = Run(tmp_path, "s").train(config, env_name="toy")
     assert len(result["eval_curve"]["success_rate"]) == 3
     assert all(r == 1.0 for r in result["eval_curve"]["success_rate"])
     card = json.loads((tmp_path / "s" / "policy.json").read_text())
@@ -162,12 +164,13 @@ def test_evaluations_during_training_fly_the_selection_env(tmp_path):
     assert result["final_success_rate"] is None  # eval_episodes 0: the training env is not evaluated
 
 
-def test_policy_card_documents_the_forward_pass(tmp_path):
+def test_policy_card_documents_the_forward_pass(tmp_path, monkeypatch):
     from xuav_jax.flight.policy import numpy_forward
     from xuav_jax.sac import load_policy_params
 
     config = tree.replace(CONFIG, "train.total_env_steps", 160)
-    run_training(PointToTarget(dims=2), config, tmp_path / "p", env_name="toy")
+    monkeypatch.setattr(loop, "make_environments", lambda name, config: (PointToTarget(dims=2), None, "toy"))
+    Run(tmp_path, "p").train(config, env_name="toy")
     params, card = load_policy_params(tmp_path / "p" / "policy", 4, 2)
     assert card["activation"] == "relu" and "tanh" in card["forward_pass"] and card["actor_hidden"] == [16, 16]
     obs = np.random.default_rng(0).normal(size=(7, 4)).astype(np.float32)

@@ -155,7 +155,7 @@ def run(args) -> int:
     progress = _progress(config, 0)
     command = cli.command("xuav_jax.train", args)
     try:
-        result = run_.train(config, env_name=env_name, resume=args.resume, mesh=mesh, progress_fn=progress if lead else None,
+        result = run_.train(config, env_name=env_name, resume="always" if args.resume else "never", mesh=mesh, progress_fn=progress if lead else None,
                             command=command, before_training=opening,
                             notify=lambda line: print(f"warning: {line}", file=sys.stderr))
     except NonFiniteError as e:

@@ -52,7 +52,7 @@ def run_seeds(config, preset: str, overrides: list[str], seeds: list[int], episo
             log(f"[{rows[0]['env_steps']:,} steps, {time.perf_counter() - t0:.0f} s] validation: "
                 + " ".join(f"{100 * p['success_rate']:.1f}" for p in points))
 
-    trained = run.train(config, env_name=config.env.scene, seeds=seeds, resume=None, progress_fn=progress, command=command,
+    trained = run.train(config, env_name=config.env.scene, seeds=seeds, resume="if-checkpoint", progress_fn=progress, command=command,
                         before_training=opening, notify=lambda line: log(f"warning: {line}"))
     per_seed = trained["per_seed"] if len(seeds) > 1 else [trained]
     train_s = time.perf_counter() - t0

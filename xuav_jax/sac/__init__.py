@@ -3,7 +3,7 @@
 Files follow the data flow: ``config`` (hyperparameters) -> ``networks`` (actor, critics,
 normaliser, ``policy_apply``) -> ``losses`` -> ``replay`` -> ``training`` (the jitted
 iteration) -> ``run_folder``, ``selection``, ``loop`` (the host loop) -> ``checkpoint``
-(training state, exported policy).  ``toy`` is a tiny env with the navigation env's contract,
+(training state, exported policy); ``run`` is the one way in (``Run``: a run folder's lifecycle).  ``toy`` is a tiny env with the navigation env's contract,
 for tests.
 """
 

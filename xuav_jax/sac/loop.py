@@ -1,23 +1,21 @@
 """The host loop of a training run (Brax's shape): call the jitted training step, hand each call's
 metrics to a progress callback, evaluate and checkpoint between calls.
 
-``run_training`` trains (or continues) a run of one or many seeds in its
-:class:`~xuav_jax.sac.run_folder.RunFolder` until ``total_env_steps`` (the budget that makes
-a run reproducible) or the ``time_budget_s`` safety cap; the policies the
-:class:`~xuav_jax.sac.selection.BestPolicy` keeps ship.  Commands reach it through
-:class:`xuav_jax.sac.run.Run`.  SIGINT and SIGTERM (:mod:`xuav_jax.signals`)
-before the first call has ended stop it at once, removing the run folder it made; after that
-they stop it after the current call with a checkpoint (:class:`Interrupted`); a resume restores
-the replay buffer, env states and keys, so it gives the policy the uninterrupted run gives.
-SIGHUP and SIGQUIT are stops like SIGTERM.
-Any other failure before the first call has ended removes the folder too.
+:meth:`xuav_jax.sac.run.Run.train`, the one way in (its checks, lock and discard), hands
+``_run_training`` the run's :class:`~xuav_jax.sac.run_folder.RunFolder`; it trains (or
+continues) a run of one or many seeds until ``total_env_steps`` (the budget that makes a run
+reproducible) or the ``time_budget_s`` safety cap; the policies the
+:class:`~xuav_jax.sac.selection.BestPolicy` keeps ship.  SIGINT and SIGTERM
+(:mod:`xuav_jax.signals`) before the first call has ended stop it at once (``Run`` removes the
+run folder it made); after that they stop it after the current call with a checkpoint
+(:class:`Interrupted`); a resume restores the replay buffer, env states and keys, so it gives
+the policy the uninterrupted run gives.  SIGHUP and SIGQUIT are stops like SIGTERM.
 With several processes every process runs this; only process 0 writes, evaluates and
 reports, and its clock decides when to stop.
 """
 
 from __future__ import annotations
 
-import contextlib
 import time
 
 import jax
@@ -73,48 +71,20 @@ def _stop_everywhere(stop: bool) -> bool:
     return bool(multihost_utils.broadcast_one_to_all(np.int32(stop)))
 
 
-def run_training(env, config, run_dir, *, env_name: str, seeds: list[int] | None = None, select_env=None,
-                 selection_name: str | None = None, resume: bool = False, mesh=None, progress_fn=None, command: str = "",
-                 claim=None, notify=None) -> dict:
-    """Train (or continue) the run in ``run_dir`` on ``env`` with ``config`` (the tree); return its result.
+def _run_training(env, config, folder: RunFolder, stop: signals.Stopper, *, kept, mesh=None, select_env=None,
+                  selection_name: str | None = None, resume: bool = False, progress_fn=None, command: str = "") -> dict:
+    """Train (or continue, ``resume``) the run of ``folder`` on ``env`` with ``config`` (the tree),
+    ``stop`` the signal handling; return its result.  Called by :meth:`xuav_jax.sac.run.Run.train`
+    alone, which has checked the recipe and the checkpoint, holds the lock, and removes the
+    folder it made if this fails or is stopped before ``kept()`` (called once each training call
+    has ended: the run holds progress).
 
-    ``seeds``: the training seeds, trained together in one program (default: ``train.seed``
-    alone); every state leaf carries a leading seed axis, and one seed is S = 1 of the same
-    loop.  ``select_env``: the env the evaluations during training fly (default ``env`` with
-    the paper's start).  ``progress_fn(rows, points)``: called after every call with its CSV
-    rows (one per seed) and the evaluation points, if one ran.  ``claim``: the
-    :class:`~xuav_jax.sac.run_folder.Claim` of the folder the caller made (:class:`xuav_jax.sac.run.Run`,
-    the front door every command uses, which also checks the recipe and locks the folder).
-    ``notify(line)``: hears what a resume kept aside (damaged logs; default ``warnings.warn``).  Raises
-    ``CheckpointError`` for a bad checkpoint on ``resume``, :class:`NonFiniteError`, and
-    :class:`Interrupted` on a signal.
+    Every state leaf carries a leading seed axis (``folder.seeds``, trained together in one
+    program; one seed is S = 1 of the same loop).  ``select_env``: the env the evaluations during
+    training fly (default ``env`` with the paper's start).  ``progress_fn(rows, points)``: called
+    after every call with its CSV rows (one per seed) and the evaluation points, if one ran.
+    Raises :class:`NonFiniteError`, and :class:`Interrupted` on a signal.
     """
-    lead, t = jax.process_index() == 0, config.train
-    seeds = [t.seed] if seeds is None else [int(s) for s in seeds]
-    folder = RunFolder(run_dir, lead, config, env_name, env.observation_size, env.action_size, seeds, claim=claim,
-                       notify=notify)
-    if resume:  # fail on a wrong checkpoint before compiling anything
-        meta = ckpt.read_checkpoint_meta(folder.checkpoint, *folder.sizes)
-        if meta.get("seeds", [t.seed]) != seeds:
-            raise ckpt.CheckpointError(f"checkpoint {folder.checkpoint} holds seeds {meta.get('seeds')}, not {seeds}")
-    installed = signals.active()
-    with contextlib.nullcontext(installed) if installed else signals.Stopper() as stop:
-        stop.on_abort(folder.discard)  # stopped before the first call ends: what this run made goes
-        try:
-            return _train(env, config, folder, stop, mesh=mesh, select_env=select_env, selection_name=selection_name,
-                          resume=resume, progress_fn=progress_fn, command=command)
-        except BaseException:
-            with stop.lock:
-                folder.discard()  # failed before the first call ended; a no-op once the run holds progress
-            raise
-        finally:
-            stop.forget(folder.discard)
-            stop.abort_mode()
-
-
-def _train(env, config, folder: RunFolder, stop: signals.Stopper, *, mesh, select_env, selection_name, resume: bool,
-           progress_fn, command: str) -> dict:
-    """:func:`run_training` in ``folder`` with the signal handling ``stop`` set up."""
     lead, t, seeds = folder.lead, config.train, folder.seeds
     trainer = make_trainer(env, t, config.sac, mesh, num_seeds=len(seeds), seed_axis=True)
     eval_env = env.fixed_start() if hasattr(env, "fixed_start") else env  # evaluations start where the paper's do
@@ -127,7 +97,7 @@ def _train(env, config, folder: RunFolder, stop: signals.Stopper, *, mesh, selec
         while not _stop_everywhere(env_steps >= t.total_env_steps or 0 < t.time_budget_s <= wall):
             t_call = time.perf_counter()
             ts, env_state, buffer, s = trainer.train_call(ts, env_state, buffer)
-            folder.keep()  # progress from here on: a failure or a stop keeps the folder
+            kept()  # progress from here on: a failure or a stop keeps the folder
             stop.keep("finishing the current training call, then saving a checkpoint")
             s = jax.device_get(s)
             if not np.all(s["finite"]):  # the summary is replicated: every process stops here

@@ -14,12 +14,13 @@
 * ``checkpoint.previous.msgpack``: the checkpoint before the last (a hard link), which a resume
   that finds the last one damaged offers;
 * ``.lock``: the lock (``fcntl.flock``) the one process writing the folder holds, with its
-  process id (:class:`FolderLock`); the kernel drops it when that process ends, however it ends.
+  process id; the kernel drops it when that process ends, however it ends.
 
-Only the lead process (0) writes.  Temp files of writes a kill interrupted are removed on start.
-A run that fails or is stopped before its first training call ends leaves no folder it made
-(:meth:`RunFolder.discard`, :class:`Claim`); the TensorBoard file is opened with the first point,
-so no run leaves an empty one.
+The folder's lifecycle (its name, claim, lock, resume rule and discard) is
+:class:`xuav_jax.sac.run.Run`'s; :class:`RunFolder` is the part of it that writes the files,
+made by :meth:`~xuav_jax.sac.run.Run.train` alone.  Only the lead process (0) writes.  Temp
+files of writes a kill interrupted are removed on start.  The TensorBoard file is opened with
+the first point, so no run leaves an empty one.
 
 Nothing is written through a symbolic link: a run folder holding one is refused
 (:func:`check_no_links`), every file is written by ``files.atomic_write_bytes`` confined to the
@@ -31,16 +32,12 @@ record that is damaged (not a write a kill cut short at the end) leaves the file
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import fcntl
 import fnmatch
 import io
 import json
 import math
 import os
-import shutil
-import stat
 import warnings
 from pathlib import Path
 from typing import Callable
@@ -54,11 +51,8 @@ from xuav_jax.sac import checkpoint as ckpt
 from xuav_jax.sac.checkpoint import CHECKPOINT
 from xuav_jax.sac.run_logs import CSV_FIELDS, EventsFile, keep_aside, read_progress, truncate_events
 
-__all__ = ["CSV_FIELDS", "Claim", "FolderLock", "RunError", "RunFolder", "check_no_links", "plot_curve", "traces",
-           "truncate_events"]
+__all__ = ["CSV_FIELDS", "RunError", "RunFolder", "check_no_links", "plot_curve", "traces", "truncate_events"]
 
-LOCK = ".lock"
-"""the lock file's name in a run folder"""
 RUN_FILES = (CHECKPOINT, ckpt.previous_checkpoint(CHECKPOINT).name, "config.json", "progress.csv*", "events.out.tf*",
              "evals.json", "result.json", "policy.*", "best_policy.*", "success_vs_time.png", "evaluated", "seed-*")
 """the names (``fnmatch`` patterns) a run writes in its folder: any of them is a trace of a run"""
@@ -93,128 +87,13 @@ def check_no_links(folder) -> None:
                                "folder, never through a link; remove the link (or choose another --name)")
 
 
-class Claim:
-    """The outermost folder a run made for itself (the run folder, or a runs folder above it),
-    removed again by :meth:`discard` while the run holds no progress (:meth:`keep`)."""
-
-    def __init__(self, made: Path | None):
-        self.made = made
-
-    @classmethod
-    def making(cls, folder: Path) -> "Claim":
-        """Make ``folder`` (and its missing parents) and claim what was made."""
-        missing = [p for p in (folder, *folder.parents) if not p.exists()]
-        folder.mkdir(parents=True, exist_ok=True)
-        return cls(missing[-1] if missing else None)
-
-    def keep(self) -> None:
-        self.made = None
-
-    def discard(self) -> str:
-        """Remove what was made; what was done, in words ("" when nothing)."""
-        made, self.made = self.made, None
-        if made is None:
-            return ""
-        shutil.rmtree(made, ignore_errors=True)
-        return f"removed {made}, which it had made"
-
-
-class FolderLock:
-    """One writer per run folder: an exclusive ``fcntl.flock`` on ``<folder>/.lock``, which holds
-    the holder's process id.  The kernel releases it when the holder ends (a crash, SIGKILL), so
-    a dead holder never blocks; a live one makes :meth:`acquire` raise :class:`RunError` naming it.
-    The lock file is opened with ``O_NOFOLLOW`` and must be a regular file: a link, a folder or a
-    file the process may not write is refused in one line, and nothing else is ever written."""
-
-    def __init__(self, folder):
-        self.folder = Path(folder)
-        self.path = self.folder / LOCK
-        self._fd = None
-
-    def holder(self) -> int | None:
-        """The process id holding the lock now, or None (no lock file, one that is not a regular
-        file, or nobody holds it).  Creates nothing."""
-        try:
-            fd = open_regular(self.path, os.O_RDONLY)
-        except UserError:
-            return None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            return self._pid(fd) or -1
-        else:
-            fcntl.flock(fd, fcntl.LOCK_UN)
-            return None
-        finally:
-            os.close(fd)
-
-    def refuse_if_held(self) -> None:
-        """:class:`RunError` naming the process that holds the lock, if one does."""
-        pid = self.holder()
-        if pid is not None:
-            raise RunError(self._message(pid))
-
-    def acquire(self) -> Claim:
-        """Make the folder if need be and take the lock; the :class:`Claim` of what was made."""
-        claim = Claim.making(self.folder)
-        for _ in range(20):  # the file may be removed under us by a holder discarding its new folder
-            self.folder.mkdir(parents=True, exist_ok=True)
-            try:
-                fd = open_regular(self.path, os.O_RDWR | os.O_CREAT, what=f"the lock file {self.path}")
-            except UserError as e:
-                claim.discard()
-                raise RunError(str(e)) from None
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                pid = self._pid(fd) or -1
-                os.close(fd)
-                claim.discard()
-                raise RunError(self._message(pid)) from None
-            try:
-                here, opened = os.lstat(self.path), os.fstat(fd)
-                same = (here.st_dev, here.st_ino) == (opened.st_dev, opened.st_ino) and stat.S_ISREG(here.st_mode)
-            except OSError:
-                same = False
-            if same:
-                try:
-                    os.ftruncate(fd, 0)
-                    os.write(fd, f"{os.getpid()}\n".encode())
-                except OSError as e:
-                    os.close(fd)
-                    claim.discard()
-                    raise RunError(f"cannot write the lock file {self.path}: {e.strerror or e}") from None
-                self._fd = fd
-                return claim
-            os.close(fd)
-        raise RunError(f"could not lock {self.folder}: its lock file keeps changing")
-
-    def release(self) -> None:
-        if self._fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(self._fd)  # closing drops the flock; the file stays (removing it would race)
-            self._fd = None
-
-    @staticmethod
-    def _pid(fd: int) -> int | None:
-        with contextlib.suppress(OSError, ValueError):
-            return int(os.pread(fd, 32, 0).split()[0])
-        return None
-
-    def _message(self, pid: int) -> str:
-        who = f"process {pid}" if pid > 0 else "another process"
-        command = ""
-        with contextlib.suppress(OSError):
-            command = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
-        return (f"{self.folder} is in use by {who}{f' ({command[:120]})' if command else ''}: one process writes a run "
-                "folder; wait for it to end (or stop it) and resume, or choose another --name")
-
-
 class RunFolder:
-    """The files of one run; ``lead=False`` makes every write a no-op (other processes)."""
+    """The files of one run, written in the folder :class:`xuav_jax.sac.run.Run` has claimed and
+    locked (it checks the resume before this reads it); ``lead=False`` makes every write a no-op
+    (other processes)."""
 
     def __init__(self, run_dir, lead: bool, config, env_name: str, obs_size: int, action_size: int,
-                 seeds: list[int] | None = None, claim: Claim | None = None, notify: Callable[[str], None] | None = None):
+                 seeds: list[int] | None = None, notify: Callable[[str], None] | None = None):
         self.dir = Path(run_dir)
         self.notify = notify
         """hears, in one line each, what a resume kept aside (damaged logs); None: ``warnings.warn``"""
@@ -227,10 +106,6 @@ class RunFolder:
         self.commands: list[str] = []
         self._csv = self._tb = None
         self._purge_step = None
-        self.claim = claim
-        """what this run made (:class:`Claim`), which :meth:`discard` removes while the run has no
-        progress; given by :class:`xuav_jax.sac.run.Run`, which made the folder to lock it, else
-        made by :meth:`start`"""
         self.checkpoint_bytes = 0
 
     @property
@@ -249,8 +124,6 @@ class RunFolder:
             check_no_links(self.dir)
         if resume:  # every process reads the checkpoint (a shared folder)
             ts, meta = ckpt.load_checkpoint(self.checkpoint, carry[0], *self.sizes)
-            if meta.get("seeds", [self.config.train.seed]) != self.seeds:
-                raise ckpt.CheckpointError(f"checkpoint {self.checkpoint} holds seeds {meta.get('seeds')}, not {self.seeds}")
             templates = {"env_state": carry[1], "buffer": carry[2]}
             if meta.get("best"):
                 templates["best"] = selector.stacked_template(ts)
@@ -270,8 +143,6 @@ class RunFolder:
         self.commands.append(command)
         if not self.lead:
             return carry, wall
-        if self.claim is None:
-            self.claim = Claim.making(self.dir)
         for i in range(len(self.seeds)):
             self.seed_dir(i).mkdir(exist_ok=True)
         for stale in self.dir.glob("**/.*.tmp"):  # writes a kill interrupted
@@ -313,20 +184,6 @@ class RunFolder:
         lines = ", ".join(map(str, damaged[:5])) + (" ..." if len(damaged) > 5 else "")
         return (f"{path} has {len(damaged)} damaged row{'s' if len(damaged) > 1 else ''} (line {lines}): the file as it was "
                 f"is kept as {aside.name}; the log goes on with its {kept} whole rows up to the checkpoint")
-
-    def keep(self) -> None:
-        """The run holds progress (its first call has ended): :meth:`discard` leaves the folder from now on."""
-        if self.claim is not None:
-            self.claim.keep()
-
-    def discard(self) -> str:
-        """Remove the folder if this run made it and has no progress yet (:meth:`keep`): a run
-        stopped or failed before its first call ended holds nothing a resume needs (the same seed
-        remakes it).  What was done, in words."""
-        self.close()
-        if not (self.lead and self.claim is not None and self.claim.made is not None):
-            return f"{self.checkpoint} is kept" if self.lead and self.checkpoint.is_file() else ""
-        return self.claim.discard()
 
     def save(self, carry, selector, wall_clock: float) -> None:
         """Write the checkpoint (atomic) of ``carry = (ts, env_state, buffer)`` and the selector,
