@@ -192,6 +192,7 @@ def test_cli_device_errors_exit_2_with_one_line(tmp_path):
     assert not any(tmp_path.iterdir())  # nothing written
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.environ.get("XUAV_TEST_MULTIPROCESS") != "1",
                     reason="two training processes take ~30 s on 2 cores; set XUAV_TEST_MULTIPROCESS=1")
 def test_two_processes_train_like_one_device(two_device_run, tmp_path):
@@ -221,11 +222,12 @@ def test_two_processes_train_like_one_device(two_device_run, tmp_path):
     assert not (tmp_path / "p1").exists()  # process 1 writes nothing
     result = json.loads((tmp_path / "p0" / "mp" / "result.json").read_text())
     assert result["devices"] == 2 and result["processes"] == 2
-    template = make_trainer(PointToTarget(), CONFIG.train, CONFIG.sac).init(jax.random.PRNGKey(0))
+    # a run's checkpoint carries the seed axis (one seed: S = 1); the one-device run has none
+    template = make_trainer(PointToTarget(), CONFIG.train, CONFIG.sac, seed_axis=True).init(jax.random.PRNGKey(0)[None])
     ts, _ = load_checkpoint(tmp_path / "p0" / "mp" / "checkpoint.msgpack", template)
     arrays, _ = two_device_run
     for i, x in enumerate(jax.tree.leaves(ts)):
-        np.testing.assert_allclose(np.asarray(x), arrays[f"d1_{i}"], rtol=1e-4, atol=1e-5, err_msg=f"leaf {i}")
+        np.testing.assert_allclose(np.asarray(x)[0], arrays[f"d1_{i}"], rtol=1e-4, atol=1e-5, err_msg=f"leaf {i}")
 
 
 if __name__ == "__main__":

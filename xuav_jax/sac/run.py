@@ -86,7 +86,9 @@ def preflight(config, num_seeds: int = 1, mesh=None, obs_size: int | None = None
 
     tree.validate(config)
     devices = 1 if mesh is None else mesh.size
-    device = jax.devices()[0] if mesh is None else mesh.devices.flat[0]
+    # this process's first device of the mesh (another process's has no memory stats to read here)
+    device = jax.devices()[0] if mesh is None else next(
+        (d for d in mesh.devices.flat if d.process_index == jax.process_index()), mesh.devices.flat[0])
     check_split(config.train, config.sac, devices)
     obs_size = obs_size or config.env.camera.layout.num_features
     check_replay_fits(config.train.replay_capacity // devices, num_seeds, obs_size, NUM_ACTIONS, device)
