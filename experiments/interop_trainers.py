@@ -13,8 +13,10 @@ and compilation included, its evaluations excluded: the clock stops while one ru
 episodes of seed ``--seed``; the final policy is scored on ``--episodes`` (Table I's row: 100
 episodes, seed 0).  The settings are the page's blocks: each library's defaults but for
 ``learning_starts``/``random_timesteps`` of 1,000 env steps and a 2 x 256 network; skrl on 8
-envs; SB3 with one torch thread.  The replay holds the whole run (SB3's default 1M; skrl
-``--skrl-memory`` env steps), and neither writes logs or checkpoints.
+envs; SB3 with one torch thread.  SB3's replay is its default 1M env steps (the whole run);
+skrl's is ``--skrl-memory`` env steps (default 100,000): skrl 2.1's JAX memory adds a step by a
+jitted copy of the whole buffer (no donation), 95 ms for one 1M x 29 tensor on this CPU, and a
+1M-step memory left skrl 2,952 env steps in its first 150 s.  Neither writes logs or checkpoints.
 
 The JSON is rewritten after every evaluation (a killed run keeps what it measured), merged with
 the other trainer's entry when ``--out`` already holds one, and a plot of success against
@@ -60,13 +62,20 @@ def _callback_policy(obs):
 
 
 def score(act, episodes: int, seed: int) -> dict:
-    """Table I's row of the deterministic ``act`` (obs (N, F) -> actions (N, 2)) on the committed
-    suburban scene: our rollout engine, episodes ``0..episodes-1`` of ``seed``."""
+    """Table I's row of the deterministic ``act`` on the committed suburban scene: our rollout
+    engine, episodes ``0..episodes-1`` of ``seed``.  ``act`` is a numpy policy (obs (N, F) ->
+    actions (N, 2), called back from the rollout), or ``(policy(params, obs), get_params)`` for a
+    JAX one, compiled into the rollout: a JAX policy called back from inside it hung (skrl's, at
+    the final 100-episode score; the process sat in a futex wait)."""
     from xuav_jax.sim.env import SUCCESS, make_env
     from xuav_jax.sim.rollout import outcome_counts, run_episodes
 
-    _POLICY[0] = act
-    out = run_episodes(make_env("suburban"), _callback_policy, episodes, seed=seed)
+    if isinstance(act, tuple):
+        policy, get_params = act
+        out = run_episodes(make_env("suburban"), policy, episodes, seed=seed, params=get_params())
+    else:
+        _POLICY[0] = act
+        out = run_episodes(make_env("suburban"), _callback_policy, episodes, seed=seed)
     return {"success_rate": float((out["outcome"] == SUCCESS).mean()), "counts": outcome_counts(out["outcome"]),
             "mean_return": float(out["return"].mean())}
 
@@ -153,7 +162,7 @@ def skrl_sac(clock: Clock, seed: int, memory_steps: int, num_envs: int = SKRL_NU
     env = wrap_env(gymnasium.make_vec("xuav_jax/UavNav-v0", num_envs=num_envs, autoreset_mode="SameStep"))
     spaces = {"observation_space": env.observation_space, "action_space": env.action_space}
     layers = {"name": "net", "layers": [256, 256], "activations": "relu"}
-    models = {"policy": gaussian_model(**spaces, network=[{**layers, "input": "OBSERVATIONS"}], output="ACTIONS",
+    models = {"policy": gaussian_model(**spaces, network=[{**layers, "input": "OBSERVATIONS"}], output="tanh(ACTIONS)",
                                        clip_actions=True)}
     for name in ("critic_1", "critic_2", "target_critic_1", "target_critic_2"):
         models[name] = deterministic_model(**spaces, network=[{**layers, "input": "concatenate([OBSERVATIONS, ACTIONS])"}],
@@ -166,9 +175,13 @@ def skrl_sac(clock: Clock, seed: int, memory_steps: int, num_envs: int = SKRL_NU
                                  **spaces, cfg=cfg))
     policy = models["policy"]
 
-    def act(obs):
-        _, outputs = policy.act({"observations": np.asarray(obs, np.float32)}, role="policy")
-        return np.clip(np.asarray(outputs["mean_actions"]), -1, 1)
+    def deterministic(params, obs):  # the mean action, tanh(ACTIONS): policy.act's "mean_actions"
+        import jax.numpy as jnp
+
+        mean, _ = policy.apply(params, {"observations": obs}, "policy")
+        return jnp.clip(mean, -1, 1)
+
+    act = (deterministic, lambda: policy.state_dict.params)
 
     post = agent.post_interaction
 
@@ -222,11 +235,31 @@ def plot(result: dict, path: Path) -> None:
     ax.set_ylabel("success on the committed suburban scene, %")
     ax.set_ylim(-2, 102)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    ax.legend(fontsize=8, loc="lower right")
     ax.set_title("SB3 SAC and skrl SAC on xuav_jax/UavNav-v0, one CPU core", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+LABELS = {"sb3_sac": "SB3 SAC, single env", "skrl_sac": "skrl SAC (JAX), 8 envs + `skrl_time_limits`"}
+
+
+def markdown(result: dict) -> str:
+    """docs/interop.md's table of ``result`` (a test checks the page holds it as written)."""
+    lines = ["| trainer | env steps in its budget | success during training | final policy |",
+             "|---|---|---|---|"]
+    for name in TRAINERS:
+        entry = result["results"].get(name)
+        if not entry or not entry.get("complete"):
+            continue
+        curve, f = entry["curve"], entry["final"]
+        during = ", ".join(f"{100 * r['success_rate']:.0f}% at {r['train_wall_clock_s'] / 60:.3g} min" for r in curve)
+        during += f" ({entry['eval_episodes']} episodes each)"
+        counts = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in f["counts"].items() if v)
+        lines.append(f"| {LABELS[name]} | {entry['env_steps']:,} in {entry['train_wall_clock_s']:.0f} s | {during} | "
+                     f"**{100 * f['success_rate']:.0f}%** of {f['episodes']} ({counts}) |")
+    return "\n".join(lines) + "\n"
 
 
 def versions() -> dict:
@@ -250,8 +283,9 @@ def parser() -> cli.OneLineParser:
                    help="training seconds between evaluations (default 150)")
     p.add_argument("--eval-episodes", type=cli.positive, default=30, help="committed-scene episodes per evaluation (default 30)")
     p.add_argument("--episodes", type=cli.positive, default=100, help="committed-scene episodes of the final policy (default 100)")
-    p.add_argument("--skrl-memory", type=cli.integer(LEARNING_STARTS, None, "--skrl-memory"), default=1_000_000,
-                   help="skrl's replay size in env steps (default 1,000,000, SB3's default)")
+    p.add_argument("--skrl-memory", type=cli.integer(LEARNING_STARTS, None, "--skrl-memory"), default=100_000,
+                   help="skrl's replay size in env steps (default 100,000: skrl's JAX memory copies the whole buffer "
+                        "on every add, 95 ms for a 1M x 29 tensor on this CPU, 6 ms at 100k)")
     p.add_argument("--seed", type=int, default=0, help="training seed and evaluation seed (default 0)")
     p.add_argument("--out", default=None, help="result JSON (default experiments/results/interop_trainers.json; "
                                                "with --smoke, one in the temp folder)")
@@ -319,6 +353,7 @@ def main(argv=None) -> int:
         print(f"{name}: {clock.env_steps:,} env steps in {entry['train_wall_clock_s']:.0f} s; final policy's committed "
               f"suburban success {f['success_rate']:.2f} over {f['episodes']} episodes {f['counts']}", flush=True)
         save()
+    print(markdown(result), end="")
     return 0
 
 
