@@ -87,6 +87,8 @@ def test_the_trainer_block_runs_as_written_at_a_tiny_size(package):
         assert len(namespace["agent"].memory) == 1_200  # every env step stored (the memory holds the run)
 
 
+@pytest.mark.slow
+@pytest.mark.end_to_end  # it reads the page's table through experiments.interop_trainers (out of the fast set)
 def test_the_pages_trainer_figures_are_the_result_files():
     """The page's table of SB3 and skrl runs is ``experiments.interop_trainers``' table of its JSON, as written."""
     import json

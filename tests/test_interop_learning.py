@@ -10,6 +10,8 @@ import pytest
 
 from experiments import interop_trainers
 
+pytestmark = [pytest.mark.slow, pytest.mark.end_to_end]  # a research script (experiments/ stays out of the fast set)
+
 
 @pytest.mark.parametrize("argv", [["--trainers", "sb3_sac,ppo"], ["--budget-s", "0"], ["--eval-episodes", "0"]])
 def test_a_bad_option_is_one_line_and_exit_2(argv, capsys):
@@ -20,8 +22,6 @@ def test_a_bad_option_is_one_line_and_exit_2(argv, capsys):
     assert err.count("\n") == 1 and err.startswith("error: "), err
 
 
-@pytest.mark.slow
-@pytest.mark.end_to_end  # both trainers build the env and train in-process
 def test_each_trainer_trains_for_its_budget_and_is_scored_along_the_way(tmp_path):
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("skrl")
