@@ -109,7 +109,7 @@ def test_the_pages_trainer_figures_are_the_result_files():
 def test_the_pages_brax_figures_are_the_result_file():
     import json
 
-    result = json.loads((DOC.parents[1] / "experiments" / "results" / "brax_vs_ours_cpu.json").read_text())
+    result = json.loads((DOC.parents[1] / "experiments" / "results" / "brax_ppo_cpu_600s.json").read_text())
     ppo, text = result["results"]["brax_ppo"], " ".join(DOC.read_text().split())
     assert (f"{ppo['env_steps']:,} env steps in {ppo['wall_clock_s']:.0f} s, first reached 90% on Brax's own evaluation "
             f"at {ppo['first_90pct_s']:.0f} s, and its final policy succeeded in "
