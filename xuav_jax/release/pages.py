@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+import statistics
 from pathlib import Path
 
 from xuav_jax.scenes.splits import PAPER
@@ -82,8 +83,6 @@ def candidates_block(results: dict) -> str:
     --shipped-only``, one file per candidate): each seed run's pooled rate of its shipped policy over
     the seed runs every candidate has, their min and median (the highest min is chosen), and the min
     over all of a candidate's seed runs where it has more."""
-    import statistics
-
     rates = {name: {Path(run["run"]).name: run["shipped_pooled"] for run in r["runs"]} for name, r in results.items()}
     common = [seed for seed in next(iter(rates.values())) if all(seed in v for v in rates.values())]
     summary = {name: (min(v[s] for s in common), statistics.median(v[s] for s in common)) for name, v in rates.items()}
